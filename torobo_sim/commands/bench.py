@@ -1,0 +1,27 @@
+"""``torobo-sim bench WHICH``: benchmarks, each in ``torobo_sim.bench.<which>``.
+
+Every benchmark prints medians over repeats and ratios measured side by side in one run.
+"""
+
+import importlib
+
+SUITES = ("sim", "pvrnn", "loop", "analyze")
+
+
+def configure(p):
+    p.add_argument("which", choices=SUITES + ("all",), help="which benchmark to run")
+    p.add_argument("--quick", action="store_true", help="fewer repeats, for a smoke check")
+    p.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
+
+
+def run(args):
+    import json
+
+    results = {}
+    for name in SUITES if args.which == "all" else (args.which,):
+        print(f"== bench {name} ==")
+        results[name] = importlib.import_module(f"torobo_sim.bench.{name}").run(quick=args.quick)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(results, f, indent=2)
+    return 0

@@ -1,0 +1,5 @@
+"""The one exception type for a user's mistake: the CLI prints it as one line, no traceback."""
+
+
+class UserError(Exception):
+    """Bad input named precisely (a file, a field, a value); shown to the user as one line."""

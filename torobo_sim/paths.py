@@ -1,0 +1,16 @@
+"""Where the repository's data folders are (assets, tasks, models).
+
+The package is installed editable (``pip install -e .``), so these live beside it in the
+checkout; ``TOROBO_SIM_ROOT`` points elsewhere if needed.
+"""
+
+import os
+from pathlib import Path
+
+ROOT = Path(os.environ.get("TOROBO_SIM_ROOT", Path(__file__).resolve().parents[1]))
+MJCF_DIR = ROOT / "assets" / "mjcf"
+SCENE_XML = MJCF_DIR / "scene.xml"
+ROBOT_XML = MJCF_DIR / "torobo.xml"
+TASKS_DIR = ROOT / "tasks"
+MODELS_DIR = ROOT / "models"
+ANALYSIS_DIR = ROOT / "analysis"
