@@ -1,0 +1,111 @@
+"""Reading a run's MCAP log back into numpy columns (mcap + the file's own protobuf schemas).
+
+Used by analysis and replay; imports neither torch nor mujoco.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
+
+from torobo_sim.errors import UserError
+from torobo_sim.logs import schema
+
+
+@dataclass
+class RunLog:
+    """One run: ``metadata`` (record name -> dict), ``steps`` (field -> array, one row per
+    step), ``states`` (d_l1, d_l2, step, w arrays; empty if not logged)."""
+
+    path: Path
+    metadata: dict
+    steps: dict
+    states: dict = field(default_factory=dict)
+
+    @property
+    def run(self) -> dict:
+        """The ``run`` metadata with JSON values decoded."""
+        out = {}
+        for k, v in self.metadata.get(schema.RUN_METADATA, {}).items():
+            try:
+                out[k] = json.loads(v)
+            except (json.JSONDecodeError, TypeError):
+                out[k] = v
+        return out
+
+    def __len__(self) -> int:
+        return len(self.steps["step"])
+
+
+def _columns(messages, fields) -> dict:
+    cols = {}
+    for name in fields:
+        values = [getattr(m, name) for m in messages]
+        if name in schema.VECTOR_FIELDS:
+            cols[name] = np.array([list(v) for v in values], dtype=float)
+        elif values and isinstance(values[0], str):
+            cols[name] = np.array(values, dtype=str)
+        else:
+            cols[name] = np.array(values)
+    return cols
+
+
+def iter_topic(path, topics):
+    """Decoded (topic, message) pairs of ``topics`` from ``path``, with file-naming errors."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            reader = make_reader(f, decoder_factories=[DecoderFactory()])
+            for _schema, channel, _msg, decoded in reader.iter_decoded_messages(topics=topics):
+                yield channel.topic, decoded
+    except FileNotFoundError:
+        raise UserError(f"{path}: no such log file") from None
+    except (McapError, ValueError, EOFError, OSError, AssertionError) as e:
+        raise UserError(f"{path}: not a readable MCAP log ({type(e).__name__}: {str(e)[:120]})") from None
+
+
+def read_run(path, states: bool = True) -> RunLog:
+    """Read the per-step channel (and the latent states) of one log.
+
+    Raises UserError naming the file for a missing, corrupt, truncated or foreign file, and
+    naming the field for a log whose step schema lacks a required field.
+    """
+    path = Path(path)
+    topics = [schema.STEP_TOPIC] + ([schema.STATES_TOPIC] if states else [])
+    steps, latents = [], []
+    for topic, msg in iter_topic(path, topics):
+        (steps if topic == schema.STEP_TOPIC else latents).append(msg)
+    if not steps:
+        raise UserError(f"{path}: not a torobo_sim run log (no messages on {schema.STEP_TOPIC})")
+    present = {f.name for f in steps[0].DESCRIPTOR.fields}
+    for name in schema.REQUIRED_STEP_FIELDS:
+        if name not in present:
+            raise UserError(f"{path}: log is missing the field {name!r} on {schema.STEP_TOPIC}")
+    try:
+        with open(path, "rb") as f:
+            metadata = {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
+    except (McapError, ValueError, EOFError, OSError, AssertionError) as e:
+        raise UserError(f"{path}: unreadable MCAP metadata ({type(e).__name__})") from None
+    cols = _columns(steps, [n for n in schema.STEP_FIELD_NAMES if n in present])
+    lat = _columns(latents, [f[0] for f in schema.STATES_FIELDS]) if latents else {}
+    return RunLog(path=path, metadata=metadata, steps=cols, states=lat)
+
+
+def read_transforms(path):
+    """Link poses per step: (names, times (T,), pos (T, n, 3), quat wxyz (T, n, 4))."""
+    names, times, pos, quat = None, [], [], []
+    for _topic, msg in iter_topic(path, [schema.TF_TOPIC]):
+        if names is None:
+            names = [t.child_frame_id for t in msg.transforms]
+        times.append(msg.transforms[0].timestamp.seconds + 1e-9 * msg.transforms[0].timestamp.nanos)
+        pos.append([(t.translation.x, t.translation.y, t.translation.z) for t in msg.transforms])
+        quat.append([(t.rotation.w, t.rotation.x, t.rotation.y, t.rotation.z) for t in msg.transforms])
+    if names is None:
+        raise UserError(f"{Path(path)}: log has no link transforms on {schema.TF_TOPIC}")
+    return names, np.array(times), np.array(pos), np.array(quat)

@@ -1,0 +1,75 @@
+"""Protobuf schemas of the run log, built in code (no generated ``_pb2`` files, no protoc).
+
+Channels of one run's MCAP file:
+
+- ``/torobo/step``   ``torobo_sim.StepRecord``: one message per network step (the metrics).
+- ``/torobo/states`` ``torobo_sim.LatentStates``: the PV-RNN's deterministic states per step.
+- ``/tf``            ``foxglove.FrameTransforms``: every link's pose in ``world`` per step.
+
+Metadata record ``run``: config, task file, seeds, model checksums, package version.
+"""
+
+from __future__ import annotations
+
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+STEP_TOPIC = "/torobo/step"
+STATES_TOPIC = "/torobo/states"
+TF_TOPIC = "/tf"
+RUN_METADATA = "run"
+
+F = descriptor_pb2.FieldDescriptorProto
+_SCALAR, _REPEATED = F.LABEL_OPTIONAL, F.LABEL_REPEATED
+
+# (name, type, label, meaning). Vectors are repeated doubles (packed).
+STEP_FIELDS = (
+    ("step", F.TYPE_UINT32, _SCALAR, "network step index, 0-based"),
+    ("time", F.TYPE_DOUBLE, _SCALAR, "simulated time (s) at the observation"),
+    ("phase", F.TYPE_STRING, _SCALAR, "'free' (no human contact) or 'interaction'"),
+    ("primitive", F.TYPE_STRING, _SCALAR, "primitive the human imposes ('' if none)"),
+    ("w", F.TYPE_DOUBLE, _SCALAR, "meta-prior active at this step (both layers)"),
+    ("q_obs", F.TYPE_DOUBLE, _REPEATED, "observed joint angles (4, rad)"),
+    ("q_target", F.TYPE_DOUBLE, _REPEATED, "target joint angles sent after this step (4, rad)"),
+    ("x_obs", F.TYPE_DOUBLE, _REPEATED, "observation X_t (4, normalised)"),
+    ("x_pred", F.TYPE_DOUBLE, _REPEATED, "prediction of X_{t+1} (4, normalised)"),
+    ("x_recon", F.TYPE_DOUBLE, _REPEATED, "posterior reconstruction of X_t (4, normalised)"),
+    ("recon_error", F.TYPE_DOUBLE, _SCALAR, "||X_t - X_bar_t||^2 at the newest step"),
+    ("recon_error_avg", F.TYPE_DOUBLE, _SCALAR, "E_r(t): window mean of recon_error"),
+    ("kl_l1", F.TYPE_DOUBLE, _SCALAR, "raw KL, bottom layer, newest step"),
+    ("kl_l2", F.TYPE_DOUBLE, _SCALAR, "raw KL, top layer, newest step"),
+    ("pred_error", F.TYPE_DOUBLE, _SCALAR, "mean |x_pred - X_{t+1}| over 4 dims (NaN on the last step)"),
+    ("excess_torque", F.TYPE_DOUBLE, _SCALAR, "controller excess torque (N*m)"),
+    ("human_force", F.TYPE_DOUBLE, _SCALAR, "sum of the human's force magnitudes at both wrists (N)"),
+    ("human_force_vec", F.TYPE_DOUBLE, _REPEATED, "human force at left, right wrist (6, N, world)"),
+    ("hand_pos", F.TYPE_DOUBLE, _REPEATED, "left, right wrist site positions (6, m, world)"),
+    ("free_energy", F.TYPE_DOUBLE, _SCALAR, "window free energy after ER"),
+    ("er_iterations", F.TYPE_UINT32, _SCALAR, "ER iterations run this step"),
+)
+STATES_FIELDS = (
+    ("step", F.TYPE_UINT32, _SCALAR, "network step index"),
+    ("w", F.TYPE_DOUBLE, _SCALAR, "meta-prior active at this step"),
+    ("d_l1", F.TYPE_DOUBLE, _REPEATED, "bottom-layer deterministic states (60)"),
+    ("d_l2", F.TYPE_DOUBLE, _REPEATED, "top-layer deterministic states (30)"),
+)
+
+
+def _build_pool():
+    fdp = descriptor_pb2.FileDescriptorProto(name="torobo_sim/run_log.proto", package="torobo_sim", syntax="proto3")
+    for msg_name, fields in (("StepRecord", STEP_FIELDS), ("LatentStates", STATES_FIELDS)):
+        msg = fdp.message_type.add(name=msg_name)
+        for number, (name, type_, label, _) in enumerate(fields, start=1):
+            msg.field.add(name=name, number=number, type=type_, label=label)
+    pool = descriptor_pool.DescriptorPool()
+    pool.Add(fdp)
+    return pool
+
+
+_POOL = _build_pool()
+StepRecord = message_factory.GetMessageClass(_POOL.FindMessageTypeByName("torobo_sim.StepRecord"))
+LatentStates = message_factory.GetMessageClass(_POOL.FindMessageTypeByName("torobo_sim.LatentStates"))
+
+STEP_FIELD_NAMES = tuple(f[0] for f in STEP_FIELDS)
+VECTOR_FIELDS = {f[0] for f in STEP_FIELDS + STATES_FIELDS if f[2] == _REPEATED}
+# The fields analysis needs; a log missing one of them is named in the error.
+REQUIRED_STEP_FIELDS = ("step", "phase", "w", "q_obs", "q_target", "x_obs", "x_pred", "recon_error",
+                        "recon_error_avg", "kl_l1", "kl_l2", "pred_error", "excess_torque", "human_force")

@@ -1,0 +1,99 @@
+"""Writing one run's MCAP log: protobuf schemas embedded, written to ``PATH.partial`` and
+renamed into place when finished, so an existing log is never half-overwritten."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+from mcap_protobuf.writer import Writer
+
+from torobo_sim.errors import UserError
+from torobo_sim.logs import schema
+
+
+def check_output_path(path: str | os.PathLike, force: bool = False) -> Path:
+    """Validate an output file path before any work starts: UserError if it exists (without
+    ``force``), if its folder is missing, or if the folder is not writable."""
+    path = Path(path)
+    if path.exists() and not force:
+        raise UserError(f"{path}: output file exists (use --force to overwrite)")
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        raise UserError(f"{folder}: output folder does not exist")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise UserError(f"{folder}: output folder is not writable")
+    return path
+
+
+def _ns(t: float) -> int:
+    return int(round(t * 1e9))
+
+
+class RunLogWriter:
+    """One run's log. ``close()`` finishes the file (index, footer) and moves it into place;
+    ``discard()`` removes the partial file instead."""
+
+    def __init__(self, path, metadata: dict, force: bool = False):
+        self.path = check_output_path(path, force)
+        self._partial = self.path.with_name(self.path.name + ".partial")
+        self._file = open(self._partial, "wb")
+        self._writer = Writer(self._file)
+        self._writer.add_metadata(schema.RUN_METADATA, {k: _as_text(v) for k, v in metadata.items()})
+        self.steps_written = 0
+
+    def write_step(self, record: dict) -> None:
+        """One network step: ``record`` maps StepRecord field names to values."""
+        msg = schema.StepRecord()
+        for name, value in record.items():
+            if name in schema.VECTOR_FIELDS:
+                getattr(msg, name).extend(np.asarray(value, dtype=float).ravel().tolist())
+            else:
+                setattr(msg, name, value)
+        self._writer.write_message(schema.STEP_TOPIC, msg, log_time=_ns(record["time"]),
+                                   publish_time=_ns(record["time"]), sequence=record["step"])
+        self.steps_written += 1
+
+    def write_states(self, step: int, time: float, w: float, d_l1, d_l2) -> None:
+        msg = schema.LatentStates(step=step, w=w)
+        msg.d_l1.extend(np.asarray(d_l1, dtype=float).tolist())
+        msg.d_l2.extend(np.asarray(d_l2, dtype=float).tolist())
+        self._writer.write_message(schema.STATES_TOPIC, msg, log_time=_ns(time), publish_time=_ns(time), sequence=step)
+
+    def write_transforms(self, step: int, time: float, names, pos, quat) -> None:
+        """Every link's pose in ``world`` (foxglove.FrameTransforms); quat is wxyz."""
+        msg = FrameTransforms()
+        sec, nsec = divmod(_ns(time), 1_000_000_000)
+        for name, p, q in zip(names, np.asarray(pos, float), np.asarray(quat, float)):
+            tf = FrameTransform(parent_frame_id="world", child_frame_id=name)
+            tf.timestamp.seconds, tf.timestamp.nanos = int(sec), int(nsec)
+            tf.translation.x, tf.translation.y, tf.translation.z = p.tolist()
+            tf.rotation.w, tf.rotation.x, tf.rotation.y, tf.rotation.z = q.tolist()
+            msg.transforms.append(tf)
+        self._writer.write_message(schema.TF_TOPIC, msg, log_time=_ns(time), publish_time=_ns(time), sequence=step)
+
+    def add_metadata(self, name: str, data: dict) -> None:
+        self._writer.add_metadata(name, {k: _as_text(v) for k, v in data.items()})
+
+    def close(self) -> Path:
+        """Finish the MCAP and move it to its final path."""
+        if self._file.closed:
+            return self.path
+        self._writer.finish()
+        self._file.close()
+        os.replace(self._partial, self.path)
+        return self.path
+
+    def discard(self) -> None:
+        """Abandon the log: no partial output is left behind."""
+        if not self._file.closed:
+            self._file.close()
+        self._partial.unlink(missing_ok=True)
+
+
+def _as_text(v) -> str:
+    return v if isinstance(v, str) else json.dumps(v, sort_keys=True)
