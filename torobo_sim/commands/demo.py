@@ -1,0 +1,50 @@
+"""``torobo-sim demo``: the README's main job.
+
+A shortened Task 1 with a shipped model (one free-generation block, one interaction block
+and part of the next free block, enough to see w switch to low and back), its MCAP log, a
+per-regime summary table and one figure.
+"""
+
+DEFAULT_STEPS = 420
+
+
+def configure(p):
+    p.add_argument("--model", default=None, help="checkpoint (default: models/pfsm_seed0.pt)")
+    p.add_argument("--steps", type=int, default=DEFAULT_STEPS, help=f"network steps (default {DEFAULT_STEPS})")
+    p.add_argument("--seed", type=int, default=0, help="run seed")
+    p.add_argument("--out", default="runs/demo", help="output folder (default runs/demo)")
+    p.add_argument("--force", action="store_true", help="overwrite an earlier demo's files")
+
+
+def run(args):
+    import time
+    from pathlib import Path
+
+    from tqdm import tqdm
+
+    from torobo_sim import paths
+    from torobo_sim.analysis.episode import episode_figure, format_regime_table, regime_summary
+    from torobo_sim.logs.reader import read_run
+    from torobo_sim.logs.writer import check_output_path
+    from torobo_sim.runner.closed_loop import run_episode
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    log_path = check_output_path(out / "task1_demo.mcap", args.force)
+    fig_path = check_output_path(out / "task1_demo.png", args.force)
+    model = Path(args.model) if args.model else paths.MODELS_DIR / "pfsm_seed0.pt"
+    print(f"torobo-sim demo: Task 1, first {args.steps} steps, model {model}, adaptive meta-prior")
+    t0 = time.perf_counter()
+    with tqdm(total=args.steps, unit="step", desc="task1") as bar:
+        res = run_episode("task1", model, policy="adaptive", seed=args.seed, steps=args.steps,
+                          out_path=log_path, force=args.force, progress=lambda d, n: bar.update(d - bar.n))
+    log = read_run(log_path)
+    summary = regime_summary(log)
+    episode_figure(log, fig_path)
+    print()
+    print(format_regime_table(summary))
+    print(f"\nwall time {time.perf_counter() - t0:.1f} s for {res.steps} steps "
+          f"({res.steps / 10 / res.wall_s:.1f}x real time at 10 Hz)")
+    print(f"log:    {log_path}\nfigure: {fig_path}")
+    print(f"replay: torobo-sim replay {log_path} --out {log_path.with_suffix('.rrd')}")
+    return 130 if res.interrupted else 0

@@ -1,0 +1,38 @@
+"""``torobo-sim experiment TASK [--models GLOB] [--policies a,b,c] --out DIR``."""
+
+from torobo_sim.runner.closed_loop import POLICIES
+
+
+def configure(p):
+    p.add_argument("task", help="task name (task1, task2, task3) or a task .toml file")
+    p.add_argument("--models", help="checkpoint glob (default: models/<task data>_seed*.pt)")
+    p.add_argument("--policies", default=",".join(POLICIES), help="comma-separated policies")
+    p.add_argument("--out", required=True, help="output folder for the MCAP logs")
+    p.add_argument("--seed", type=int, default=0, help="run seed, the same for every run")
+    p.add_argument("--steps", type=int, help="network steps per run (default: the whole task)")
+    p.add_argument("--jobs", type=int, help="parallel processes (default: all cores)")
+    p.add_argument("--force", action="store_true", help="overwrite existing logs")
+
+
+def run(args):
+    from pathlib import Path
+
+    from torobo_sim.logs.reader import read_run
+    from torobo_sim.runner.experiment import run_experiment
+    from torobo_sim.analysis.episode import regime_summary
+
+    policies = [p.strip() for p in args.policies.split(",") if p.strip()]
+    results = run_experiment(args.task, args.models, policies, args.out, seed=args.seed, steps=args.steps,
+                             jobs=args.jobs, force=args.force)
+    print()
+    header = f"{'model':<14} {'policy':<11} {'steps':>5} {'switch':>6} {'low-w %':>7} {'E_r hi':>8} {'E_r lo':>8} {'tau_ex hi':>9} {'tau_ex lo':>9} {'wall s':>7}"
+    print(header)
+    print("-" * len(header))
+    for model, policy, res in results:
+        s = regime_summary(read_run(res.path, states=False))
+        hi, lo = s["high"], s["low"]
+        print(f"{Path(model).stem:<14} {policy:<11} {res.steps:>5} {res.switches:>6} {100 * s['low_fraction']:>7.1f} "
+              f"{hi['recon_error_avg']:>8.4f} {lo['recon_error_avg']:>8.4f} {hi['excess_torque']:>9.3f} "
+              f"{lo['excess_torque']:>9.3f} {res.wall_s:>7.1f}")
+    print(f"\n{len(results)} logs in {args.out}")
+    return 0

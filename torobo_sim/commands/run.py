@@ -1,0 +1,52 @@
+"""``torobo-sim run TASK --model CKPT [--policy P] [--seed S] [--steps N] --out RUN.mcap``."""
+
+from torobo_sim.runner.closed_loop import POLICIES
+
+
+def configure(p):
+    p.add_argument("task", help="task name (task1, task2, task3) or a task .toml file")
+    p.add_argument("--model", required=True, help="PV-RNN checkpoint (.pt)")
+    p.add_argument("--policy", default="adaptive", choices=POLICIES, help="meta-prior policy")
+    p.add_argument("--seed", type=int, default=0, help="run seed (regulator, inference, human)")
+    p.add_argument("--steps", type=int, help="number of network steps (default: the whole task)")
+    p.add_argument("--out", required=True, help="output MCAP log")
+    p.add_argument("--force", action="store_true", help="overwrite an existing log")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override a task-file value, e.g. human.stiffness=800")
+
+
+def parse_overrides(items):
+    import tomllib
+
+    from torobo_sim.errors import UserError
+
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise UserError(f"--set {item!r}: expected SECTION.KEY=VALUE")
+        try:
+            out[key] = tomllib.loads(f"v = {value}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[key] = value
+    return out
+
+
+def run(args):
+    from tqdm import tqdm
+
+    from torobo_sim.runner.closed_loop import run_episode
+
+    bar = tqdm(total=args.steps, desc=f"{args.task} {args.policy}", unit="step")
+
+    def progress(done, total):
+        bar.total = total
+        bar.update(done - bar.n)
+
+    res = run_episode(args.task, args.model, policy=args.policy, seed=args.seed, steps=args.steps,
+                      out_path=args.out, force=args.force, overrides=parse_overrides(args.set),
+                      progress=progress)
+    bar.close()
+    state = "interrupted after" if res.interrupted else "finished"
+    print(f"{state} {res.steps} steps in {res.wall_s:.1f} s, {res.switches} meta-prior switches -> {res.path}")
+    return 130 if res.interrupted else 0

@@ -1,0 +1,179 @@
+"""The closed loop: environment (robot + scripted human), error regression, meta-prior
+regulator and the MCAP log writer, composed step by step.
+
+Each network step t, in this order:
+
+1. observe the four joints and normalise them: X_t;
+2. run one ER step with the meta-prior w_t active now;
+3. compute E_r(t) (the window-mean reconstruction error);
+4. sample w_{t+1} from the regulator;
+5. take the prior's one-step prediction as the next target q*;
+6. step the environment, in which the human acts as the task schedule says.
+
+Row t of the log is written when X_{t+1} arrives, so that its ``pred_error`` compares the
+prediction made at t with an observation the network had not seen.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from torobo_sim import __version__, paths
+from torobo_sim.errors import UserError
+from torobo_sim.logs.writer import RunLogWriter, check_output_path
+from torobo_sim.robot.joints import denormalise, normalise
+
+POLICIES = ("adaptive", "fixed-high", "fixed-low")
+
+
+def resolve_task(task: str | Path) -> Path:
+    """A task name (``task1``) or a TOML path, to an existing task file."""
+    p = Path(task)
+    if p.suffix == ".toml":
+        if not p.is_file():
+            raise UserError(f"{p}: no such task file")
+        return p
+    candidate = paths.TASKS_DIR / f"{task}.toml"
+    if not candidate.is_file():
+        known = ", ".join(sorted(f.stem for f in paths.TASKS_DIR.glob("*.toml")))
+        raise UserError(f"unknown task {str(task)!r}: expected one of {known} or a .toml file")
+    return candidate
+
+
+def sha256_file(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+@dataclass
+class EpisodeResult:
+    path: Path
+    steps: int
+    interrupted: bool
+    wall_s: float
+    switches: int
+    summary: dict = field(default_factory=dict)
+
+
+def apply_overrides(protocol, overrides: dict | None):
+    """Protocol with ``{"section.key": value}`` overrides applied (e.g. ``human.stiffness``)."""
+    import dataclasses
+
+    if not overrides:
+        return protocol
+    sections = {}
+    for key, value in overrides.items():
+        section, _, name = key.partition(".")
+        if not name or not isinstance(getattr(protocol, section, None), dict):
+            raise UserError(f"override {key!r}: expected SECTION.KEY with SECTION one of regulation, inference, human, controller")
+        sections.setdefault(section, dict(getattr(protocol, section)))[name] = value
+    return dataclasses.replace(protocol, **sections)
+
+
+def run_episode(task, model_path, policy: str = "adaptive", seed: int = 0, steps: int | None = None,
+                out_path=None, force: bool = False, overrides: dict | None = None,
+                progress=None, log_transforms: bool = True) -> EpisodeResult:
+    """Run one model through one task and log it to ``out_path`` (MCAP).
+
+    Everything that can be checked is checked before the log is created; a simulator
+    failure discards the partial log; SIGINT/SIGTERM end the run after the current step
+    with a finished, valid log. ``progress`` is an optional callable(step, total).
+    """
+    from torobo_sim.env.protocol import load_protocol
+    from torobo_sim.pvrnn.checkpoint import load_model
+    from torobo_sim.pvrnn.inference import ErrorRegression
+    from torobo_sim.pvrnn.regulator import MetaPriorRegulator, RegulationParams
+    from torobo_sim.runner import environment
+    from torobo_sim.runner.interrupt import StopFlag
+
+    if policy not in POLICIES:
+        raise UserError(f"unknown policy {policy!r}: expected one of {', '.join(POLICIES)}")
+    task_file = resolve_task(task)
+    protocol = apply_overrides(load_protocol(task_file), overrides)
+    model_path = Path(model_path)
+    model, meta = load_model(model_path)
+    if meta.get("data") != protocol.data:
+        raise UserError(f"{model_path}: checkpoint was trained on {meta.get('data')!r} data, "
+                        f"but {protocol.name} needs a model trained on {protocol.data!r}")
+    total = protocol.total_steps if steps is None else int(steps)
+    if total <= 0:
+        raise UserError(f"--steps {steps}: must be positive")
+    out_path = check_output_path(out_path, force)
+
+    seeds = {"run": int(seed), "regulator": int(seed), "inference": int(seed) + 1,
+             "human": int(protocol.human.get("seed", 0)) + int(seed)}
+    sim = environment.make(protocol, seeds["human"])
+    er = ErrorRegression(model, window=int(protocol.inference["window"]),
+                         iterations=int(protocol.inference["iterations"]),
+                         lr=float(protocol.inference["lr"]), seed=seeds["inference"])
+    params = RegulationParams(**protocol.regulation)
+    regulator = MetaPriorRegulator(params, policy=policy, seed=seeds["regulator"])
+    metadata = {
+        "task": protocol.name, "task_file": task_file.read_text(), "task_path": str(task_file),
+        "model": model_path.stem, "model_path": str(model_path), "model_sha256": sha256_file(model_path),
+        "model_data": meta.get("data"), "policy": policy, "seed": int(seed), "seeds": seeds,
+        "steps": total, "regulation": protocol.regulation, "inference": protocol.inference,
+        "human": protocol.human, "overrides": overrides or {}, "version": __version__,
+        "network_hz": sim.network_hz, "physics_hz": sim.physics_hz,
+        "observed_joints": list(sim.observed_joints),
+    }
+    writer = RunLogWriter(out_path, metadata, force=force)
+    writer.add_metadata("geometry", {"geoms": sim.geometry()})
+
+    t0 = time.perf_counter()
+    pending = None
+    done = 0
+    switches = 0
+    try:
+        with StopFlag() as stop:
+            obs = sim.reset()
+            for t in range(total + 1):
+                x_t = normalise(obs.q)
+                if pending is not None:
+                    pending["pred_error"] = prospective_prediction_error(pending["x_pred"], x_t)
+                    writer.write_step(pending)
+                    done += 1
+                    if progress:
+                        progress(done, total)
+                if t == total or stop.stopped:
+                    break
+                w_t = regulator.w
+                res = er.step(x_t, w_t)
+                w_next = regulator.update(res.recon_error_avg)
+                switches += int(w_next != w_t)
+                x_pred = np.asarray(res.prediction[0], dtype=float)
+                q_target = denormalise(x_pred)
+                phase, primitive = sim.schedule(t)
+                pending = {
+                    "step": t, "time": obs.time, "phase": phase, "primitive": primitive, "w": w_t,
+                    "q_obs": obs.q, "q_target": q_target, "x_obs": x_t, "x_pred": x_pred,
+                    "x_recon": res.recon_window[-1], "recon_error": res.recon_error,
+                    "recon_error_avg": res.recon_error_avg, "kl_l1": res.kl[0], "kl_l2": res.kl[1],
+                    "excess_torque": obs.excess_torque, "human_force": obs.human_force,
+                    "human_force_vec": obs.human_force_vec, "hand_pos": obs.hand_pos,
+                    "free_energy": res.free_energy_after, "er_iterations": er.iterations,
+                }
+                writer.write_states(t, obs.time, w_t, res.d_l1, res.d_l2)
+                if log_transforms:
+                    writer.write_transforms(t, obs.time, *sim.link_poses())
+                obs = sim.step(q_target)
+            interrupted = stop.stopped
+            if interrupted:
+                writer.add_metadata("interrupted", {"signal": stop.signal_name or "", "completed_steps": str(done)})
+    except BaseException:
+        writer.discard()
+        raise
+    writer.close()
+    return EpisodeResult(path=out_path, steps=done, interrupted=interrupted,
+                         wall_s=time.perf_counter() - t0, switches=switches)
+
+
+def prospective_prediction_error(x_pred: np.ndarray, x_next: np.ndarray) -> float:
+    """Prospective prediction error (method.md section 7): mean_i |x_pred_i - X_{t+1, i}|,
+    the prediction made at t against the observation that arrives at t + 1."""
+    return float(np.mean(np.abs(np.asarray(x_pred) - np.asarray(x_next))))
