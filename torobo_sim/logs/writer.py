@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -25,8 +26,10 @@ def check_output_path(path: str | os.PathLike, force: bool = False) -> Path:
     folder = path.parent if str(path.parent) else Path(".")
     if not folder.is_dir():
         raise UserError(f"{folder}: output folder does not exist")
-    if not os.access(folder, os.W_OK | os.X_OK):
-        raise UserError(f"{folder}: output folder is not writable")
+    try:  # os.access says yes to root even where writing fails; try it
+        tempfile.TemporaryFile(dir=folder).close()
+    except OSError:
+        raise UserError(f"{folder}: output folder is not writable") from None
     return path
 
 

@@ -1,0 +1,169 @@
+"""Closed-loop runner (issue 4): the log, the switching, pred_error, determinism,
+interruption and bad input."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
+
+from torobo_sim import paths
+from torobo_sim.errors import UserError
+from torobo_sim.logs import schema
+from torobo_sim.logs.reader import read_run
+from torobo_sim.runner.closed_loop import run_episode
+
+MODEL = paths.MODELS_DIR / "pfsm_seed0.pt"
+CLI = [sys.executable, "-m", "torobo_sim.cli"]
+
+
+@pytest.fixture(scope="module")
+def demo_log(tmp_path_factory):
+    """The first 420 steps of Task 1: free generation, one imposed primitive, free again."""
+    out = tmp_path_factory.mktemp("run") / "task1.mcap"
+    res = run_episode("task1", MODEL, policy="adaptive", seed=0, steps=420, out_path=out)
+    return res, read_run(out)
+
+
+def test_log_fields_read_back_with_mcap(demo_log):
+    res, _ = demo_log
+    with open(res.path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        rows = [m for _s, _c, _m, m in reader.iter_decoded_messages(topics=[schema.STEP_TOPIC])]
+        topics = {c.topic for c in reader.get_summary().channels.values()}
+        meta = {m.name for m in reader.iter_metadata()}
+    assert len(rows) == res.steps == 420
+    assert {schema.STEP_TOPIC, schema.STATES_TOPIC, schema.TF_TOPIC} <= topics
+    assert {"run", "geometry"} <= meta
+    for name in ("step", "phase", "w", "q_obs", "q_target", "x_obs", "x_pred", "recon_error",
+                 "recon_error_avg", "kl_l1", "kl_l2", "pred_error", "excess_torque", "human_force"):
+        assert hasattr(rows[0], name)
+    assert [r.step for r in rows] == list(range(420))
+    assert len(rows[5].q_obs) == 4 and len(rows[5].x_pred) == 4
+    assert rows[0].phase == "free" and rows[150].phase == "interaction"
+    assert all(np.isfinite(r.pred_error) for r in rows)
+
+
+def test_w_switches_low_under_imposed_primitive_and_back(demo_log):
+    _, log = demo_log
+    w, phase = log.steps["w"], log.steps["phase"]
+    w_high, w_low = log.run["regulation"]["w_high"], log.run["regulation"]["w_low"]
+    inter = np.flatnonzero(phase == "interaction")
+    assert np.all(w[:100] == w_high), "no switch expected while generating freely from the start"
+    assert np.any(w[inter] == w_low), "w never went low while the human imposed a primitive"
+    first_low = np.flatnonzero(w == w_low)[0]
+    assert np.any(w[first_low:] == w_high), "w never came back to high"
+
+
+def test_pred_error_uses_the_next_observation(demo_log):
+    _, log = demo_log
+    s = log.steps
+    expected = np.mean(np.abs(s["x_pred"][:-1] - s["x_obs"][1:]), axis=1)
+    np.testing.assert_allclose(s["pred_error"][:-1], expected, rtol=1e-9, atol=1e-12)
+    seen = np.mean(np.abs(s["x_pred"][:-1] - s["x_obs"][:-1]), axis=1)
+    assert not np.allclose(s["pred_error"][:-1], seen)
+
+
+def _messages(path):
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        return [(c.topic, m.log_time, m.data) for _s, c, m in reader.iter_messages()], \
+            {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+
+
+def test_same_seed_same_log(tmp_path):
+    a, b, c = (tmp_path / f"{n}.mcap" for n in "abc")
+    for p, seed in ((a, 3), (b, 3), (c, 4)):
+        run_episode("task1", MODEL, seed=seed, steps=130, out_path=p)
+    (msgs_a, meta_a), (msgs_b, meta_b), (_, meta_c) = _messages(a), _messages(b), _messages(c)
+    assert msgs_a == msgs_b and meta_a == meta_b
+    assert meta_c["run"]["seeds"] != meta_a["run"]["seeds"]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_interrupted_run_leaves_a_readable_log(tmp_path, sig):
+    out = tmp_path / "int.mcap"
+    proc = subprocess.Popen(CLI + ["run", "task1", "--model", str(MODEL), "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    partial = out.with_name(out.name + ".partial")
+    deadline = time.time() + 120
+    while time.time() < deadline and not (partial.exists() and partial.stat().st_size > 20_000):
+        time.sleep(0.2)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert out.exists() and not partial.exists()
+    log = read_run(out)
+    assert 0 < len(log) < 3000
+    assert list(log.steps["step"]) == list(range(len(log)))
+    assert "Traceback" not in err
+
+
+def _cli(*args):
+    return subprocess.run(CLI + list(args), capture_output=True, text=True, timeout=120)
+
+
+def test_unknown_task_is_one_line_error(tmp_path):
+    r = _cli("run", "task9", "--model", str(MODEL), "--out", str(tmp_path / "x.mcap"))
+    assert r.returncode == 2 and "unknown task 'task9'" in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert not list(tmp_path.iterdir())
+
+
+def test_checkpoint_for_the_wrong_data(tmp_path):
+    import torch
+
+    ckpt = torch.load(MODEL, weights_only=False)
+    ckpt["meta"]["data"] = "task3"
+    wrong = tmp_path / "wrong.pt"
+    torch.save(ckpt, wrong)
+    with pytest.raises(UserError, match="trained on 'task3'"):
+        run_episode("task1", wrong, steps=10, out_path=tmp_path / "x.mcap")
+    assert not (tmp_path / "x.mcap").exists() and not (tmp_path / "x.mcap.partial").exists()
+
+
+def test_existing_output_is_not_overwritten(tmp_path):
+    out = tmp_path / "exists.mcap"
+    out.write_bytes(b"precious")
+    r = _cli("run", "task1", "--model", str(MODEL), "--steps", "5", "--out", str(out))
+    assert r.returncode == 2 and "exists" in r.stderr and "--force" in r.stderr
+    assert out.read_bytes() == b"precious"
+
+
+def test_unwritable_folder(tmp_path):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    target = ro if os.geteuid() != 0 else Path("/sys")
+    with pytest.raises(UserError, match="not writable"):
+        run_episode("task1", MODEL, steps=5, out_path=target / "x.mcap")
+
+
+def test_simulator_nan_discards_the_log(tmp_path, monkeypatch):
+    from torobo_sim.runner import environment
+
+    real_make = environment.make
+
+    def broken_make(*a, **k):
+        sim = real_make(*a, **k)
+        real_step = sim.step
+
+        def step(q_target):
+            if sim.steps_taken >= 7:
+                q_target = np.full(4, np.nan)
+            return real_step(q_target)
+
+        sim.step = step
+        return sim
+
+    monkeypatch.setattr(environment, "make", broken_make)
+    out = tmp_path / "nan.mcap"
+    with pytest.raises(UserError, match="NaN|diverged|non-finite"):
+        run_episode("task1", MODEL, steps=30, out_path=out)
+    assert not out.exists() and not out.with_name("nan.mcap.partial").exists()
