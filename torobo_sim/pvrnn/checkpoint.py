@@ -1,0 +1,86 @@
+"""Shipped PV-RNN checkpoints (weights + config + meta) and their JSON model cards.
+
+A shipped ``models/NAME.pt`` holds only the weights (tens of KB): the training sequences' A
+and the optimizer state live in the resumable training state under ``runs/train/`` (not in git).
+Every problem loading a checkpoint is a one-line UserError naming the file.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import torch
+
+from torobo_sim.errors import UserError
+from torobo_sim.pvrnn.model import PVRNN, PVRNNConfig
+
+FORMAT = "torobo_sim.pvrnn/1"
+
+
+def atomic_write_bytes(path: Path, write) -> None:
+    """Call ``write(file_object)`` on a temp file in ``path``'s folder, then os.replace it."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_torch_save(obj, path: Path) -> None:
+    atomic_write_bytes(path, lambda f: torch.save(obj, f))
+
+
+def atomic_write_json(obj, path: Path) -> None:
+    atomic_write_bytes(path, lambda f: f.write((json.dumps(obj, indent=2) + "\n").encode()))
+
+
+def card_path(path) -> Path:
+    return Path(path).with_suffix(".json")
+
+
+def save_checkpoint(path, model: PVRNN, meta: dict) -> None:
+    """Write the shipped checkpoint: config, float32 weights, and meta (data, data hash, seed, epochs, ...)."""
+    sd = {k: v.detach().to(torch.float32).clone() for k, v in model.state_dict().items()}
+    atomic_torch_save({"format": FORMAT, "config": model.config.to_dict(), "state_dict": sd, "meta": meta}, path)
+
+
+def load_model(path, dtype=torch.float32) -> tuple[PVRNN, dict]:
+    """Load a shipped checkpoint -> (model in eval mode, meta). One-line UserError on any problem."""
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"{path}: checkpoint not found")
+    try:
+        ck = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001 - any unreadable file is the user's problem
+        raise UserError(f"{path}: not a PV-RNN checkpoint ({type(e).__name__})") from None
+    if not isinstance(ck, dict) or ck.get("format") != FORMAT or "state_dict" not in ck:
+        raise UserError(f"{path}: not a PV-RNN checkpoint (missing format {FORMAT!r})")
+    try:
+        config = PVRNNConfig.from_dict(ck["config"])
+    except Exception:  # noqa: BLE001
+        raise UserError(f"{path}: bad config in checkpoint: {ck.get('config')!r}") from None
+    model = PVRNN(config)
+    expected = model.state_dict()
+    sd = ck["state_dict"]
+    missing = sorted(set(expected) - set(sd))
+    if missing:
+        raise UserError(f"{path}: checkpoint lacks weights {', '.join(missing[:3])}")
+    for k, v in expected.items():
+        if tuple(sd[k].shape) != tuple(v.shape):
+            raise UserError(f"{path}: wrong shape for {k}: {tuple(sd[k].shape)}, expected {tuple(v.shape)}")
+        if not torch.isfinite(sd[k]).all():
+            raise UserError(f"{path}: non-finite (NaN/inf) values in weight {k}")
+    model.load_state_dict({k: sd[k] for k in expected})
+    model.to(dtype).eval()
+    for p in model.parameters():
+        p.requires_grad_(False)
+    return model, dict(ck.get("meta", {}))

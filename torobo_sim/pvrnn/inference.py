@@ -1,0 +1,205 @@
+"""Online error regression (ER, method.md section 2): one call per network step.
+
+``ErrorRegression(model).step(x_t, w) -> ERResult``:
+
+1. the newest observation enters a sliding window of the last ``window`` (T_W = 100) steps;
+   the window grows from the true t = 0 (unit-Gaussian prior at its first step) until full;
+2. when the window slides, its start state is carried forward: the state after the old
+   window's first step in the previous step's final posterior pass;
+3. the new step's A is initialised from its prior (A_mu = atanh(mu_p), A_sigma = log sigma_p),
+   computed from the previous pass's last state; its reparameterisation noise eps is drawn
+   once from the seeded generator and kept while the step is in the window (so F is a
+   deterministic function of A within a step);
+4. weights frozen; only the window's A are optimised by Adam, moments reset each step, on the
+   window's free energy F (model.free_energy) with meta-prior ``w`` on both layers;
+5. after the iterations the prior runs past the window with z = the prior mean; its first
+   output is the prediction (the next motor target), ``n_predict`` outputs if asked.
+
+Backends: ``"fast"`` (numba, fast.py) and ``"reference"`` (PyTorch autograd on model.py,
+float64). They compute the same thing; tests check they agree.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from torobo_sim.errors import UserError
+from torobo_sim.pvrnn.model import State, free_energy, reconstruction_error
+
+# Defaults chosen by measurement (docs/pvrnn.md, "ER defaults").
+DEFAULT_ITERATIONS = 30
+DEFAULT_LR = 0.1
+A_MU_CLIP = 0.999999
+
+
+@dataclass
+class ERResult:
+    recon_window: np.ndarray  # (T, 4) posterior reconstruction of the window
+    recon_error: float  # newest step's ||x - x_bar||^2
+    recon_error_avg: float  # E_r: window mean of ||x - x_bar||^2
+    kl: np.ndarray  # (2,) raw KL per layer at the newest step [l1 bottom, l2 top]
+    kl_window: np.ndarray  # (2,) window mean of the raw KL per layer
+    prediction: np.ndarray  # (n_predict, 4) prior rollout past the window, normalised
+    d_l1: np.ndarray  # (D1,) newest step's posterior deterministic state, bottom
+    d_l2: np.ndarray  # (D2,) newest step's posterior deterministic state, top
+    free_energy_before: float  # window F before the iterations
+    free_energy_after: float  # window F after the iterations
+    w: float  # meta-prior used for this step
+    t: int  # index of this step since the start of the run
+
+
+def split_a(a: np.ndarray, z_sizes):
+    """Packed (T, 2*Z1 + 2*Z2) -> ([A_mu^1, A_mu^2], [A_sigma^1, A_sigma^2]) views."""
+    Z1, Z2 = z_sizes
+    return [a[..., :Z1], a[..., 2 * Z1:2 * Z1 + Z2]], [a[..., Z1:2 * Z1], a[..., 2 * Z1 + Z2:]]
+
+
+def reference_window(model, a, eps, x, state0, t0, w):
+    """Autograd reference of the window's F: returns (F tensor, forward dict). ``a`` a torch
+    tensor (T, n_a), ``eps`` (T, Z1+Z2), ``x`` (T, 4), ``state0`` (h1, d1, h2, d2)."""
+    Z1, Z2 = model.config.z_sizes
+    mus, sigmas = split_a(a[None], (Z1, Z2))
+    e = [eps[None, :, :Z1], eps[None, :, Z1:]]
+    h1, d1, h2, d2 = (torch.as_tensor(s, dtype=a.dtype)[None] for s in state0)
+    out = model(mus, sigmas, e, state0=State([h1, h2], [d1, d2]), t0=bool(t0))
+    recon = reconstruction_error(x[None], out["x_bar"])
+    return free_energy(recon, out["kl"], w), out
+
+
+def reference_loss_and_grad(model, a, eps, x, state0, t0, w):
+    """(F, dF/da) with plain autograd, float64 numpy in and out."""
+    at = torch.tensor(a, dtype=torch.float64, requires_grad=True)
+    F, _ = reference_window(model, at, torch.as_tensor(eps, dtype=torch.float64),
+                            torch.as_tensor(x, dtype=torch.float64), state0, t0, w)
+    F.backward()
+    return float(F), at.grad.numpy().copy()
+
+
+class ErrorRegression:
+    def __init__(self, model, window: int = 100, iterations: int = DEFAULT_ITERATIONS, lr: float = DEFAULT_LR,
+                 n_predict: int = 1, seed: int = 0, backend: str = "fast", sample: bool = True):
+        if backend not in ("fast", "reference"):
+            raise UserError(f"unknown ER backend {backend!r}: expected fast or reference")
+        if window < 1 or iterations < 0 or n_predict < 1:
+            raise UserError(f"bad ER settings: window {window}, iterations {iterations}, n_predict {n_predict}")
+        self.model = copy.deepcopy(model).double().eval()
+        for p in self.model.parameters():
+            p.requires_grad_(False)
+        from torobo_sim.pvrnn.fast import FastWeights, FastWindow
+
+        self.fw = FastWeights.from_model(self.model)
+        self.fast = FastWindow(self.model, window) if backend == "fast" else None
+        c = self.model.config
+        self.Z1, self.Z2 = c.z_sizes
+        self.window, self.iterations, self.lr = int(window), int(iterations), float(lr)
+        self.n_predict, self.backend, self.sample = int(n_predict), backend, bool(sample)
+        self.seed = int(seed)
+        self.rng = np.random.default_rng(seed)
+        n_a = 2 * (self.Z1 + self.Z2)
+        self.a = np.zeros((window, n_a)); self.eps = np.zeros((window, self.Z1 + self.Z2))
+        self.x = np.zeros((window, c.out_dim))
+        self.T = 0
+        self.t = 0
+        zero = (np.zeros(c.d_sizes[0]), np.zeros(c.d_sizes[0]), np.zeros(c.d_sizes[1]), np.zeros(c.d_sizes[1]))
+        self.state0, self.t0 = zero, True  # state before the window's first step
+        self.first_state = zero  # state after the window's first step (last pass)
+        self.last_state = zero  # state after the window's last step (last pass)
+
+    # -------------------------------------------------------------- pieces
+
+    def _prior_params(self, d1, d2):
+        fw = self.fw
+        r1 = fw.P1 @ d1 + fw.p1; r2 = fw.P2 @ d2 + fw.p2
+        return (np.tanh(r1[:self.Z1]), np.exp(r1[self.Z1:]), np.tanh(r2[:self.Z2]), np.exp(r2[self.Z2:]))
+
+    def _new_a(self) -> np.ndarray:
+        """A of the newest step from its prior (unit Gaussian at the true t = 0)."""
+        if self.T == 0 and self.t0:
+            return np.zeros(self.a.shape[1])
+        m1, s1, m2, s2 = self._prior_params(self.last_state[1], self.last_state[3])
+        at = lambda m: np.arctanh(np.clip(m, -A_MU_CLIP, A_MU_CLIP))  # noqa: E731
+        return np.concatenate([at(m1), np.log(s1), at(m2), np.log(s2)])
+
+    def prior_rollout(self, state, n: int) -> np.ndarray:
+        """Run the prior past the window with z = mu_p for ``n`` steps -> outputs (n, 4)."""
+        fw = self.fw
+        h1, d1, h2, d2 = (s.copy() for s in state)
+        out = np.zeros((n, fw.O))
+        for k in range(n):
+            m1, _, m2, _ = self._prior_params(d1, d2)
+            u1 = fw.W1 @ np.concatenate([d1, m1, d2]) + fw.b1
+            u2 = fw.W2 @ np.concatenate([d2, m2, d1]) + fw.b2
+            h1 = (1 - 1 / fw.tau1) * h1 + u1 / fw.tau1
+            h2 = (1 - 1 / fw.tau2) * h2 + u2 / fw.tau2
+            d1, d2 = np.tanh(h1), np.tanh(h2)
+            out[k] = np.tanh(fw.Wo @ d1 + fw.bo)
+        return out
+
+    def _optimise(self, w):
+        """Run the iterations; returns (F0, F1, x_bar, rec, kl, h1, d1, h2, d2) of the final pass."""
+        T, a, eps, x = self.T, self.a[:self.T], self.eps[:self.T], self.x[:self.T]
+        ww = (w, w)
+        if self.fast is not None:
+            F0, F1 = self.fast.optimise(a, eps, x, self.state0, self.t0, ww, self.iterations, self.lr)
+            b = self.fast.buf
+            return (F0, F1, b.xb[:T].copy(), b.rec[:T].copy(), b.kl[:T].copy(),
+                    b.h1[:T], b.d1[:T], b.h2[:T], b.d2[:T])
+        at = torch.tensor(a, requires_grad=True)
+        et, xt = torch.as_tensor(eps), torch.as_tensor(x)
+        opt = torch.optim.Adam([at], lr=self.lr)
+        F0 = None
+        for _ in range(self.iterations):
+            opt.zero_grad()
+            F, _ = reference_window(self.model, at, et, xt, self.state0, self.t0, ww)
+            F0 = float(F) if F0 is None else F0
+            F.backward()
+            opt.step()
+        with torch.no_grad():
+            F, out = reference_window(self.model, at, et, xt, self.state0, self.t0, ww)
+            # the states h are not returned by forward; recompute them by a step-by-step pass
+        a[:] = at.detach().numpy()
+        F1 = float(F)
+        rec = reconstruction_error(xt, out["x_bar"][0]).numpy()
+        h1, d1, h2, d2 = self._states_numpy(a, eps, T)
+        return (F1 if F0 is None else F0, F1, out["x_bar"][0].numpy().copy(), rec, out["kl"][0].numpy().copy(),
+                h1, d1, h2, d2)
+
+    def _states_numpy(self, a, eps, T):
+        """h and d of both layers over the window (reference backend) via the fast forward."""
+        from torobo_sim.pvrnn.fast import Buffers, _forward
+
+        b = Buffers(self.fw, T)
+        _forward(*self.fw.args(), a, eps, self.x[:T], T, *self.state0, bool(self.t0), 0.0, 0.0, *b.args())
+        return b.h1, b.d1, b.h2, b.d2
+
+    # -------------------------------------------------------------- the step
+
+    def step(self, x_t, w: float) -> ERResult:
+        x_t = np.asarray(x_t, dtype=np.float64).reshape(-1)
+        if x_t.shape != (self.fw.O,) or not np.isfinite(x_t).all():
+            raise UserError(f"ER observation must be a finite ({self.fw.O},) vector, got {x_t!r}")
+        if self.T == self.window:  # slide: carry the state after the old first step forward
+            self.state0, self.t0 = self.first_state, False
+            for arr in (self.a, self.eps, self.x):
+                arr[:-1] = arr[1:].copy()
+            self.T -= 1
+        i = self.T
+        self.a[i] = self._new_a()
+        self.eps[i] = self.rng.standard_normal(self.Z1 + self.Z2) if self.sample else 0.0
+        self.x[i] = x_t
+        self.T += 1
+        F0, F1, xb, rec, kl, h1, d1, h2, d2 = self._optimise(float(w))
+        T = self.T
+        self.first_state = (h1[0].copy(), d1[0].copy(), h2[0].copy(), d2[0].copy())
+        self.last_state = (h1[T - 1].copy(), d1[T - 1].copy(), h2[T - 1].copy(), d2[T - 1].copy())
+        pred = self.prior_rollout(self.last_state, self.n_predict)
+        res = ERResult(recon_window=xb, recon_error=float(rec[-1]), recon_error_avg=float(rec.mean()),
+                       kl=kl[-1].copy(), kl_window=kl.mean(0), prediction=pred,
+                       d_l1=self.last_state[1].copy(), d_l2=self.last_state[3].copy(),
+                       free_energy_before=float(F0), free_energy_after=float(F1), w=float(w), t=self.t)
+        self.t += 1
+        return res
