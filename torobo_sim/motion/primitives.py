@@ -124,3 +124,67 @@ def classify_cycle(cycle: np.ndarray) -> str:
     """The primitive nearest (Euclidean, over the whole cycle) to one (PERIOD, 4) cycle."""
     d = [np.linalg.norm(cycle - primitive_cycle(n)) for n in NAMES]
     return NAMES[int(np.argmin(d))]
+
+
+def _smooth_noise(n_steps: int, rng: np.random.Generator, periods=(300.0, 130.0, 70.0)) -> np.ndarray:
+    """A smooth random signal in [-1, 1] over ``n_steps`` network steps: a sum of sinusoids
+    with the given periods (steps, each jittered +-20 %) and random phases, normalised by
+    the sum of their amplitudes."""
+    t = np.arange(n_steps, dtype=float)
+    amps = rng.uniform(0.5, 1.0, size=len(periods))
+    out = np.zeros(n_steps)
+    for a, p in zip(amps, periods):
+        out += a * np.sin(2 * np.pi * t / (p * rng.uniform(0.8, 1.2)) + rng.uniform(0, 2 * np.pi))
+    return out / amps.sum()
+
+
+def _smoothstep(u: np.ndarray) -> np.ndarray:
+    u = np.clip(u, 0.0, 1.0)
+    return u * u * (3.0 - 2.0 * u)
+
+
+def less_constrained_trajectory(n_steps: int, seed: int, rate_jitter: float = 0.3,
+                                amplitude_jitter: float = 0.25, stay_probability: float = 0.4,
+                                blend: float = 0.3):
+    """A human's less-constrained movement (Task 3 and its kinesthetic training data).
+
+    Movements broadly like the primitives, with timing, amplitude and transitions varying
+    smoothly at random (no PFSM):
+
+    - phase rate  r_t = (1 / PERIOD) (1 + rate_jitter * n1_t)    cycles per network step
+    - amplitude   a_t = 1 + amplitude_jitter * n2_t
+    - phase       phi_t = sum_{s<=t} r_s; at each new cycle the next primitive is the same
+                  with ``stay_probability``, else uniform over the other three (forbidden
+                  PFSM transitions included);
+    - x_t = a_t [(1 - w) P_prev(phi_t) + w P_cur(phi_t)],  w = smoothstep(frac(phi_t) / blend)
+
+    with n1, n2 smooth random signals in [-1, 1] (``_smooth_noise``). Returns ``(x, labels,
+    phase)``: x (n_steps, 4) float normalised units, labels (n_steps,) the current
+    primitive, phase (n_steps,) in cycles. Deterministic under ``seed``.
+    """
+    if n_steps <= 0:
+        raise UserError(f"n_steps {n_steps}: must be positive")
+    rng = np.random.default_rng(seed)
+    rate = (1.0 / PERIOD) * (1.0 + rate_jitter * _smooth_noise(n_steps, rng))
+    amp = 1.0 + amplitude_jitter * _smooth_noise(n_steps, rng)
+    phase = np.cumsum(rate)
+    cycle = np.floor(phase).astype(int)
+    n_cycles = int(cycle[-1]) + 1
+    seq = [NAMES[int(rng.integers(len(NAMES)))]]
+    for _ in range(n_cycles):
+        if rng.random() < stay_probability:
+            seq.append(seq[-1])
+        else:
+            seq.append(str(rng.choice([n for n in NAMES if n != seq[-1]])))
+    # seq[c + 1] is the primitive of cycle c; seq[0] is the one "before" the first cycle
+    x = np.zeros((n_steps, 4))
+    w = _smoothstep((phase - cycle) / blend)
+    for name in NAMES:
+        cur = np.array([seq[c + 1] == name for c in cycle])
+        prev = np.array([seq[c] == name for c in cycle])
+        if cur.any() or prev.any():
+            val = primitive_at(name, phase)
+            x += (cur * w)[:, None] * val + (prev * (1.0 - w))[:, None] * val
+    x *= amp[:, None]
+    labels = np.array([seq[c + 1] for c in cycle])
+    return x, labels, phase

@@ -1,0 +1,198 @@
+"""Interaction protocols (method.md section 6) from TOML files in tasks/.
+
+Schema (every field required unless marked optional):
+
+    [task]        name (task1|task2|task3), description, data (pfsm|task3)
+    [regulation]  w_high, w_low, thr_low, thr_high, temp (numbers), w_initial (high|low)
+    [inference]   window (int > 0), iterations (int > 0), lr (number > 0)
+    [human]       stiffness (N/m), damping (N*s/m), max_force (N) (numbers >= 0), seed (int)
+    [[block]]     repeat (int > 0, optional, default 1) and
+                  segment = [ {phase, steps, primitive}, ... ]   executed in order, then the
+                  whole block repeats. phase: "free" (no contact, no primitive) or
+                  "interaction"; steps: int > 0; primitive (interaction only): a name A-D,
+                  "less_constrained", or a list of ``repeat`` such entries, entry i used in
+                  repetition i.
+
+The loader expands this into one (phase, primitive) pair per network step.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from pathlib import Path
+from types import MappingProxyType
+
+from torobo_sim.errors import UserError
+from torobo_sim.motion.primitives import NAMES
+
+LESS_CONSTRAINED = "less_constrained"
+PHASES = ("free", "interaction")
+TASK_NAMES = ("task1", "task2", "task3")
+DATA_KINDS = ("pfsm", "task3")
+
+_FIELDS = {
+    "task": {"name": str, "description": str, "data": str},
+    "regulation": {"w_high": float, "w_low": float, "thr_low": float, "thr_high": float,
+                   "temp": float, "w_initial": str},
+    "inference": {"window": int, "iterations": int, "lr": float},
+    "human": {"stiffness": float, "damping": float, "max_force": float, "seed": int},
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Protocol:
+    """One task: its sections as plain dicts and the expanded per-step schedule."""
+    name: str
+    description: str
+    data: str
+    regulation: dict
+    inference: dict
+    human: dict
+    phases: tuple[str, ...]       # per network step: "free" | "interaction"
+    primitives: tuple[str, ...]   # per network step: "" | "A".."D" | "less_constrained"
+    path: str = ""
+
+    @property
+    def total_steps(self) -> int:
+        return len(self.phases)
+
+    def at(self, step: int) -> tuple[str, str]:
+        """(phase, imposed primitive) of network step ``step``."""
+        return self.phases[step], self.primitives[step]
+
+
+def _check_value(file, where, key, value, kind):
+    if kind is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise UserError(f"{file}: [{where}] {key} = {value!r}: expected a number")
+        return float(value)
+    if kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise UserError(f"{file}: [{where}] {key} = {value!r}: expected an integer")
+        return value
+    if not isinstance(value, str):
+        raise UserError(f"{file}: [{where}] {key} = {value!r}: expected a string")
+    return value
+
+
+def _section(file, doc, name):
+    if name not in doc or not isinstance(doc[name], dict):
+        raise UserError(f"{file}: missing section [{name}]")
+    sec = doc[name]
+    out = {}
+    for key, kind in _FIELDS[name].items():
+        if key not in sec:
+            raise UserError(f"{file}: [{name}] missing field {key!r}")
+        out[key] = _check_value(file, name, key, sec[key], kind)
+    unknown = sorted(set(sec) - set(_FIELDS[name]))
+    if unknown:
+        raise UserError(f"{file}: [{name}] unknown field {unknown[0]!r}")
+    return out
+
+
+def _expand_blocks(file, blocks):
+    phases, prims = [], []
+    if not isinstance(blocks, list) or not blocks:
+        raise UserError(f"{file}: missing [[block]] (the schedule)")
+    for b, block in enumerate(blocks):
+        where = f"block {b + 1}"
+        if not isinstance(block, dict):
+            raise UserError(f"{file}: {where}: expected a table")
+        unknown = sorted(set(block) - {"repeat", "segment"})
+        if unknown:
+            raise UserError(f"{file}: {where}: unknown field {unknown[0]!r}")
+        repeat = block.get("repeat", 1)
+        if isinstance(repeat, bool) or not isinstance(repeat, int) or repeat <= 0:
+            raise UserError(f"{file}: {where}: repeat = {repeat!r}: expected a positive integer")
+        segments = block.get("segment")
+        if not isinstance(segments, list) or not segments:
+            raise UserError(f"{file}: {where}: missing segment list")
+        checked = [_check_segment(file, f"{where} segment {s + 1}", seg, repeat) for s, seg in enumerate(segments)]
+        for r in range(repeat):
+            for phase, steps, prim in checked:
+                name = prim[r] if isinstance(prim, list) else prim
+                phases += [phase] * steps
+                prims += [name] * steps
+    return tuple(phases), tuple(prims)
+
+
+def _check_segment(file, where, seg, repeat):
+    if not isinstance(seg, dict):
+        raise UserError(f"{file}: {where}: expected a table {{phase, steps, primitive}}")
+    unknown = sorted(set(seg) - {"phase", "steps", "primitive"})
+    if unknown:
+        raise UserError(f"{file}: {where}: unknown field {unknown[0]!r}")
+    for key in ("phase", "steps"):
+        if key not in seg:
+            raise UserError(f"{file}: {where}: missing field {key!r}")
+    phase, steps = seg["phase"], seg["steps"]
+    if phase not in PHASES:
+        raise UserError(f"{file}: {where}: phase = {phase!r}: expected one of {', '.join(PHASES)}")
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps <= 0:
+        raise UserError(f"{file}: {where}: steps = {steps!r}: expected a positive integer")
+    if phase == "free":
+        if "primitive" in seg:
+            raise UserError(f"{file}: {where}: a free segment takes no primitive")
+        return phase, steps, ""
+    if "primitive" not in seg:
+        raise UserError(f"{file}: {where}: missing field 'primitive'")
+    prim = seg["primitive"]
+    names = prim if isinstance(prim, list) else [prim]
+    if isinstance(prim, list) and len(prim) != repeat:
+        raise UserError(f"{file}: {where}: primitive list has {len(prim)} entries, expected repeat = {repeat}")
+    for n in names:
+        if n not in NAMES and n != LESS_CONSTRAINED:
+            raise UserError(f"{file}: {where}: unknown primitive {n!r}: expected one of "
+                            f"{', '.join(NAMES)}, {LESS_CONSTRAINED}")
+    return phase, steps, prim
+
+
+def load_protocol(path: str | Path) -> Protocol:
+    """Read and validate a task file; every problem is a one-line UserError naming the
+    file and the field/value."""
+    path = Path(path)
+    try:
+        doc = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise UserError(f"{path}: no such task file") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise UserError(f"{path}: cannot read: {e}") from None
+    except tomllib.TOMLDecodeError as e:
+        raise UserError(f"{path}: malformed TOML: {e}") from None
+    unknown = sorted(set(doc) - set(_FIELDS) - {"block"})
+    if unknown:
+        raise UserError(f"{path}: unknown section [{unknown[0]}]")
+    sec = {name: _section(path, doc, name) for name in _FIELDS}
+    task = sec["task"]
+    if task["name"] not in TASK_NAMES:
+        raise UserError(f"{path}: [task] name = {task['name']!r}: expected one of {', '.join(TASK_NAMES)}")
+    if task["data"] not in DATA_KINDS:
+        raise UserError(f"{path}: [task] data = {task['data']!r}: expected one of {', '.join(DATA_KINDS)}")
+    if sec["regulation"]["w_initial"] not in ("high", "low"):
+        raise UserError(f"{path}: [regulation] w_initial = {sec['regulation']['w_initial']!r}: expected high or low")
+    for key in ("window", "iterations"):
+        if sec["inference"][key] <= 0:
+            raise UserError(f"{path}: [inference] {key} = {sec['inference'][key]}: expected a positive integer")
+    if sec["inference"]["lr"] <= 0:
+        raise UserError(f"{path}: [inference] lr = {sec['inference']['lr']}: expected a positive number")
+    for key in ("stiffness", "damping", "max_force"):
+        if sec["human"][key] < 0:
+            raise UserError(f"{path}: [human] {key} = {sec['human'][key]}: expected a non-negative number")
+    for key in ("w_high", "w_low", "thr_low", "thr_high", "temp"):
+        if sec["regulation"][key] < 0:
+            raise UserError(f"{path}: [regulation] {key} = {sec['regulation'][key]}: expected a non-negative number")
+    phases, prims = _expand_blocks(path, doc.get("block"))
+    return Protocol(name=task["name"], description=task["description"], data=task["data"],
+                    regulation=sec["regulation"], inference=sec["inference"], human=sec["human"],
+                    phases=phases, primitives=prims, path=str(path))
+
+
+def make_protocol(name: str, phases, primitives, human: dict, description: str = "",
+                  data: str = "task3") -> Protocol:
+    """A protocol built in code (e.g. kinesthetic recording): default regulation/inference."""
+    return Protocol(name=name, description=description, data=data,
+                    regulation={"w_high": 1.0, "w_low": 0.01, "thr_low": 0.0005, "thr_high": 0.040,
+                                "temp": 0.005, "w_initial": "high"},
+                    inference={"window": 100, "iterations": 30, "lr": 0.1},
+                    human=dict(human), phases=tuple(phases), primitives=tuple(primitives))
