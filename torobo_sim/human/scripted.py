@@ -30,9 +30,10 @@ DEFAULT_MAX_FORCE = 60.0   # N
 
 @njit(cache=True)
 def _human_kernel(k, substeps, dt, active, site_xpos, xipos, site_ids, body_ids, prev_pos,
-                  p_from, p_to, stiffness, damping, max_force, xfrc, force):
+                  p_from, p_to, stiffness, damping, max_force, xfrc, force, force_sum):
     """One physics step of F = clip_norm(K (p* - p) - D v, F_max) for both hands, written
-    into ``xfrc`` (force and torque about the body COM) and ``force`` (2, 3)."""
+    into ``xfrc`` (force and torque about the body COM) and ``force`` (2, 3); adds the force
+    to ``force_sum`` (2, 3)."""
     frac = k / substeps
     for h in range(2):
         s = site_ids[h]
@@ -68,6 +69,9 @@ def _human_kernel(k, substeps, dt, active, site_xpos, xipos, site_ids, body_ids,
         force[h, 0] = f0
         force[h, 1] = f1
         force[h, 2] = f2
+        force_sum[h, 0] += f0
+        force_sum[h, 1] += f1
+        force_sum[h, 2] += f2
         prev_pos[h, 0] = site_xpos[s, 0]
         prev_pos[h, 1] = site_xpos[s, 1]
         prev_pos[h, 2] = site_xpos[s, 2]
@@ -96,7 +100,7 @@ class ScriptedHuman:
         self.p_from = np.zeros((2, 3))
         self.p_to = np.zeros((2, 3))
         self.force = np.zeros((2, 3))
-        self._force_sum = np.zeros((2, 3))
+        self.force_sum = np.zeros((2, 3))  # summed over physics steps; the caller zeroes it
         self.active = False
 
     def reset(self) -> None:
@@ -130,4 +134,5 @@ class ScriptedHuman:
     def physics_step(self, k: int) -> None:
         _human_kernel(k, rm.SUBSTEPS, rm.PHYSICS_DT, self.active, self._site_xpos, self._xipos,
                       self.site_ids, self.body_ids, self.prev_pos, self.p_from, self.p_to,
-                      self.stiffness, self.damping, self.max_force, self._xfrc, self.force)
+                      self.stiffness, self.damping, self.max_force, self._xfrc, self.force,
+                      self.force_sum)

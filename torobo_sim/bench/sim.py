@@ -1,0 +1,87 @@
+"""Simulation speed at 500 Hz physics: simulated seconds per wall second (x real time) for
+physics only, physics + controller, and physics + controller + human, on one core.
+
+The human pulls with a fixed primitive (B) while the controller holds the centre posture,
+so all three paths do real work ("physics" alone has zero torques: the arms drop onto
+their joint limits). Medians over repeats; goal >= 50x for the full loop.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+
+GOAL = 50.0
+
+
+def _loop(which: str, n_net: int) -> float:
+    import mujoco
+
+    from torobo_sim.human.plans import primitive_plan
+    from torobo_sim.human.scripted import ScriptedHuman
+    from torobo_sim.robot import model as rm
+    from torobo_sim.robot.controller import ImpedanceController
+
+    m = rm.load_model()
+    d = mujoco.MjData(m)
+    q = rm.hold_posture(m)
+    d.qpos[:] = q
+    mujoco.mj_forward(m, d)
+    ctrl = ImpedanceController(m, d)
+    ctrl.reset(q)
+    human = ScriptedHuman(m, d)
+    human.reset()
+    plan = primitive_plan("B", n_net)
+    step1, step2, step = mujoco.mj_step1, mujoco.mj_step2, mujoco.mj_step
+    S = rm.SUBSTEPS
+    t0 = time.perf_counter()
+    for n in range(n_net):
+        if which == "physics":
+            for _ in range(S):
+                step(m, d)
+            continue
+        ctrl.set_target(q)
+        if which == "physics+controller":
+            for k in range(S):
+                step1(m, d)
+                ctrl.physics_step(k)
+                step2(m, d)
+        else:
+            human.set_intention(plan[n])
+            for k in range(S):
+                step1(m, d)
+                ctrl.physics_step(k)
+                human.physics_step(k)
+                step2(m, d)
+    wall = time.perf_counter() - t0
+    if not np.all(np.isfinite(d.qpos)):
+        raise RuntimeError(f"bench {which}: simulation diverged")
+    return n_net * S * rm.PHYSICS_DT / wall
+
+
+def run(quick: bool = False) -> dict:
+    try:
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})  # one core
+    except (AttributeError, OSError):
+        pass
+    repeats, n_net = (3, 100) if quick else (7, 300)
+    _loop("physics+controller+human", 5)  # warm-up: numba compile/cache load
+    results = {}
+    for which in ("physics", "physics+controller", "physics+controller+human"):
+        xs = [_loop(which, n_net) for _ in range(repeats)]
+        results[which] = {"x_real_time_median": float(np.median(xs)), "x_real_time_all": [float(x) for x in xs],
+                          "physics_steps_per_s": float(np.median(xs) / 0.002)}
+    base = results["physics"]["x_real_time_median"]
+    print(f"500 Hz physics, {n_net * 50} physics steps per repeat, median of {repeats}, one core")
+    print(f"  {'path':<28}{'x real time':>12}{'physics steps/s':>17}{'vs physics':>12}")
+    for which, r in results.items():
+        print(f"  {which:<28}{r['x_real_time_median']:>12.1f}{r['physics_steps_per_s']:>17.0f}"
+              f"{r['x_real_time_median'] / base:>12.2f}")
+    full = results["physics+controller+human"]["x_real_time_median"]
+    verdict = "PASS" if full >= GOAL else "BELOW GOAL"
+    print(f"  full loop {full:.1f}x real time (goal >= {GOAL:.0f}x): {verdict}")
+    results["goal_x_real_time"] = GOAL
+    results["meets_goal"] = bool(full >= GOAL)
+    return results

@@ -1,0 +1,238 @@
+"""The dm_control task loop: robot (impedance controller) + scripted human, driven by a
+protocol. One environment step = one network step (10 Hz) = 50 physics steps (500 Hz).
+
+``make_env(protocol, ...)`` returns a ``dm_control.rl.control.Environment``:
+
+- action: the 4 target angles (rad) of ``OBSERVED_JOINTS``, clipped to the joint limits;
+  the other 12 joints hold ``HOLD_POSTURE``;
+- observations: ``q_obs`` (4, rad), ``excess_torque`` (scalar, N*m, see
+  ``torobo_sim.robot.controller``), ``human_force_vec`` (2, 3, N, world: each wrist's human force, mean
+  over the step's physics steps), ``human_force`` (2, N: its per-wrist norm), ``hand_pos``
+  (2, 3, m, world, grasp sites at the end of the step);
+- the schedule: ``env.task.schedule(t)`` gives (phase, imposed primitive) of network step
+  t: phase "free" | "interaction", primitive "" (none) or "A"-"D" (in less-constrained
+  segments the primitive the human is currently performing); ``env.task.step_index`` is
+  the step the next action will run.
+
+``Simulation`` is the same loop without dm_env's TimeStep wrapping (for the runner and
+the kinesthetic recorder): ``reset()`` / ``step(q_target)`` return an ``Observation``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from collections import OrderedDict
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # headless; before dm_control picks a GL backend
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+from dm_control import mujoco as dm_mujoco
+from dm_control.rl import control
+from dm_env import specs
+
+from torobo_sim.errors import UserError
+from torobo_sim.human.plans import schedule_plan
+from torobo_sim.human.scripted import ScriptedHuman
+from torobo_sim.paths import SCENE_XML
+from torobo_sim.robot import model as rm
+from torobo_sim.robot.controller import ImpedanceController
+from torobo_sim.robot.joints import OBSERVED_JOINTS
+
+
+class SimulationDiverged(UserError):
+    """The physics went non-finite or unstable; the message names the network step."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Observation:
+    step: int                 # network steps completed
+    time: float               # simulated s
+    q: np.ndarray             # (4,) rad, OBSERVED_JOINTS order
+    excess_torque: float      # N*m
+    human_force: np.ndarray   # (2,) N
+    human_force_vec: np.ndarray  # (2, 3) N, world
+    hand_pos: np.ndarray      # (2, 3) m, world
+
+
+class ToroboPhysics(dm_mujoco.Physics):
+    """dm_control Physics whose ``step(n)`` runs n physics steps of the fused inner loop:
+    mj_step1 -> impedance controller -> scripted human -> mj_step2 (raw mujoco API)."""
+
+    controller: ImpedanceController | None = None
+    human: ScriptedHuman | None = None
+
+    def bind(self, controller: ImpedanceController, human: ScriptedHuman) -> None:
+        self.controller, self.human = controller, human
+        self._m, self._d = self.model.ptr, self.data.ptr
+        self._force_sum = np.zeros((2, 3))
+        self._force_mag_sum = np.zeros(2)
+
+    def step(self, nstep: int = 1) -> None:
+        m, d = self._m, self._d
+        step1, step2 = mujoco.mj_step1, mujoco.mj_step2
+        ctrl, human = self.controller.physics_step, self.human.physics_step
+        fsum = self.human.force_sum
+        fsum[:] = 0.0
+        for k in range(nstep):
+            step1(m, d)
+            ctrl(k)
+            human(k)
+            step2(m, d)
+        np.divide(fsum, nstep, out=self._force_sum)
+        self._force_mag_sum[:] = np.linalg.norm(self._force_sum, axis=1)
+        mujoco.mj_forward(m, d)
+
+
+class ToroboTask(control.Task):
+    """The protocol as a dm_control Task (see the module docstring)."""
+
+    def __init__(self, protocol, human_seed: int | None = None, kinesthetic: bool = False,
+                 human_params: dict | None = None):
+        self.protocol = protocol
+        self.kinesthetic = bool(kinesthetic)
+        hp = dict(protocol.human)
+        hp.update(human_params or {})
+        self.human_params = hp
+        self.human_seed = int(hp.get("seed", 0) if human_seed is None else human_seed)
+        self.n_steps = protocol.total_steps
+        self.plan, self.labels = schedule_plan(protocol.primitives, seed=self.human_seed)
+        self.step_index = 0
+        self._bound = None
+
+    # --- schedule -------------------------------------------------------------------
+    def schedule(self, t: int) -> tuple[str, str]:
+        """(phase, imposed primitive) of network step t ('free', '' beyond the protocol)."""
+        if 0 <= t < self.n_steps:
+            return self.protocol.phases[t], str(self.labels[t])
+        return "free", ""
+
+    # --- dm_control Task API -----------------------------------------------------------
+    def _bind(self, physics: ToroboPhysics):
+        if self._bound is not physics:
+            m, d = physics.model.ptr, physics.data.ptr
+            self.controller = ImpedanceController(m, d, accel_feedforward=not self.kinesthetic)
+            if self.kinesthetic:
+                self.controller.set_gains_observed(0.0, 0.0)
+            self.human = ScriptedHuman(m, d, stiffness=self.human_params["stiffness"],
+                                       damping=self.human_params["damping"],
+                                       max_force=self.human_params["max_force"])
+            physics.bind(self.controller, self.human)
+            self._obs_q = rm.joint_qpos_index(m, OBSERVED_JOINTS)
+            self._posture = rm.hold_posture(m)
+            self._lo = m.jnt_range[self._obs_q, 0].copy()
+            self._hi = m.jnt_range[self._obs_q, 1].copy()
+            self._badqacc = int(mujoco.mjtWarning.mjWARN_BADQACC)
+            self._bound = physics
+
+    def initialize_episode(self, physics):
+        self._bind(physics)
+        d = physics.data.ptr
+        d.qpos[:] = self._posture
+        d.qvel[:] = 0.0
+        d.xfrc_applied[:] = 0.0
+        mujoco.mj_forward(physics.model.ptr, d)
+        self.controller.reset(self._posture)
+        self.human.reset()
+        physics._force_sum[:] = 0.0
+        physics._force_mag_sum[:] = 0.0
+        self._warn0 = int(d.warning[self._badqacc].number)
+        self.step_index = 0
+        self._excess = 0.0
+
+    def before_step(self, action, physics):
+        a = np.asarray(action, dtype=float).reshape(4)
+        if not np.all(np.isfinite(a)):
+            raise SimulationDiverged(f"network step {self.step_index}: non-finite target angles {a.tolist()}")
+        target = self._posture.copy()
+        target[self._obs_q] = np.clip(a, self._lo, self._hi)
+        self.controller.set_target(target)
+        t = self.step_index
+        x = self.plan[t] if t < self.n_steps else None
+        self.human.set_intention(x)
+
+    def after_step(self, physics):
+        d = physics.data.ptr
+        if (not np.all(np.isfinite(d.qpos)) or not np.all(np.isfinite(d.qvel))
+                or int(d.warning[self._badqacc].number) > self._warn0):
+            raise SimulationDiverged(
+                f"simulation diverged at network step {self.step_index} (t = {d.time:.3f} s): "
+                "non-finite or unstable state")
+        self._excess = self.controller.excess_torque()
+        self.step_index += 1
+
+    def action_spec(self, physics):
+        self._bind(physics)
+        return specs.BoundedArray((4,), np.float64, self._lo, self._hi, name="q_target")
+
+    def get_observation(self, physics):
+        d = physics.data.ptr
+        return OrderedDict(
+            q_obs=d.qpos[self._obs_q].copy(),
+            excess_torque=np.float64(self._excess),
+            human_force=physics._force_mag_sum.copy(),
+            human_force_vec=physics._force_sum.copy(),
+            hand_pos=d.site_xpos[self.human.site_ids].copy(),
+        )
+
+    def get_reward(self, physics):
+        return 0.0
+
+    def get_termination(self, physics):
+        return 1.0 if self.step_index >= self.n_steps else None
+
+
+def make_physics() -> ToroboPhysics:
+    physics = ToroboPhysics.from_xml_path(str(SCENE_XML))
+    rm.load_model(SCENE_XML)  # checks joint order and timestep
+    return physics
+
+
+def make_env(protocol, human_seed: int | None = None, kinesthetic: bool = False,
+             human_params: dict | None = None) -> control.Environment:
+    """dm_control Environment for ``protocol`` (one step = one network step = 50 physics
+    steps). ``kinesthetic``: Kp = Kd = 0 on the observed joints (gravity compensation only)."""
+    task = ToroboTask(protocol, human_seed=human_seed, kinesthetic=kinesthetic, human_params=human_params)
+    return control.Environment(make_physics(), task, n_sub_steps=rm.SUBSTEPS)
+
+
+class Simulation:
+    """The same loop as ``make_env`` for the runner / recorder: ``reset()``, ``step(q)``,
+    ``schedule(t)``, ``link_poses()``, ``geometry()``."""
+
+    network_hz = 1.0 / rm.NETWORK_DT
+    physics_hz = 1.0 / rm.PHYSICS_DT
+    observed_joints = OBSERVED_JOINTS
+
+    def __init__(self, protocol, human_seed: int | None = None, kinesthetic: bool = False,
+                 human_params: dict | None = None):
+        self.physics = make_physics()
+        self.task = ToroboTask(protocol, human_seed=human_seed, kinesthetic=kinesthetic, human_params=human_params)
+        self.task._bind(self.physics)
+
+    def _observation(self) -> Observation:
+        o = self.task.get_observation(self.physics)
+        return Observation(step=self.task.step_index, time=float(self.physics.data.time), q=o["q_obs"],
+                           excess_torque=float(o["excess_torque"]), human_force=o["human_force"],
+                           human_force_vec=o["human_force_vec"], hand_pos=o["hand_pos"])
+
+    def reset(self) -> Observation:
+        mujoco.mj_resetData(self.physics.model.ptr, self.physics.data.ptr)
+        self.task.initialize_episode(self.physics)
+        return self._observation()
+
+    def step(self, q_target) -> Observation:
+        self.task.before_step(q_target, self.physics)
+        self.physics.step(rm.SUBSTEPS)
+        self.task.after_step(self.physics)
+        return self._observation()
+
+    def schedule(self, t: int) -> tuple[str, str]:
+        return self.task.schedule(t)
+
+    def link_poses(self):
+        return rm.link_poses(self.physics.model.ptr, self.physics.data.ptr)
+
+    def geometry(self) -> list[dict]:
+        return rm.geom_table(self.physics.model.ptr)
