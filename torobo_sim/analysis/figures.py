@@ -1,0 +1,170 @@
+"""The study's figures as PNG (matplotlib, no GUI): per-task time series with regime
+shading, across-model bars with per-model dots and pair lines, and kernel PCA panels."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.patches import Patch
+
+from torobo_sim.analysis import samples
+from torobo_sim.analysis.metrics import LABELS, METRICS
+from torobo_sim.analysis.output import atomic_write
+
+HIGH_COLOUR, LOW_COLOUR = "#2ca02c", "#ff7f0e"  # high-w green, low-w orange
+POLICY_COLOURS = {"adaptive": "#1f77b4", "fixed-high": HIGH_COLOUR, "fixed-low": LOW_COLOUR}
+DPI = 110
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    FigureCanvasAgg(fig)
+    return atomic_write(path, lambda p: fig.savefig(p, dpi=DPI, format="png", bbox_inches="tight"))
+
+
+def _shade(ax, high: np.ndarray, free: np.ndarray | None = None) -> None:
+    """High-w spans green, low-w orange (behind the data); free generation hatched grey."""
+    x = np.arange(len(high) + 1) - 0.5
+    trans = ax.get_xaxis_transform()
+    ax.fill_between(x[:-1], 0, 1, where=high, step="post", color=HIGH_COLOUR, alpha=0.18, lw=0, transform=trans)
+    ax.fill_between(x[:-1], 0, 1, where=~high, step="post", color=LOW_COLOUR, alpha=0.25, lw=0, transform=trans)
+    if free is not None and free.any():
+        ax.fill_between(x[:-1], 0, 0.06, where=free, step="post", color="0.4", alpha=0.6, lw=0, transform=trans)
+
+
+def timeseries_figure(run, path: Path) -> Path:
+    """One run: meta-prior w, window-mean reconstruction error E_r and excess torque over
+    network steps, shaded by regime."""
+    s = run.log.steps
+    t = s["step"]
+    high = samples.high_w(s["w"], run.w_high)
+    free = np.asarray(s["phase"]) == "free"
+    reg = run.log.run.get("regulation", {})
+    fig = Figure(figsize=(11, 7))
+    axes = fig.subplots(3, 1, sharex=True)
+    axes[0].step(t, s["w"], where="post", color="k", lw=1)
+    axes[0].set_yscale("log")
+    axes[0].set_ylabel("meta-prior w")
+    axes[1].plot(t, s["recon_error_avg"], color="C4", lw=1, label="E_r")
+    for key, ls in (("thr_low", ":"), ("thr_high", "--")):
+        if key in reg:
+            axes[1].axhline(float(reg[key]), color="0.3", ls=ls, lw=0.8, label=f"{key} = {reg[key]}")
+    axes[1].set_yscale("log")
+    axes[1].set_ylabel("E_r (normalised units²)")
+    axes[1].legend(loc="upper right", fontsize=8)
+    axes[2].plot(t, s["excess_torque"], color="C3", lw=0.8)
+    axes[2].set_ylabel("excess torque (N·m)")
+    axes[2].set_xlabel("network step")
+    for ax in axes:
+        _shade(ax, high, free)
+        ax.set_xlim(t[0] - 0.5, t[-1] + 0.5)
+    handles = [Patch(color=HIGH_COLOUR, alpha=0.4, label=f"high w (w = {run.w_high:g})"),
+               Patch(color=LOW_COLOUR, alpha=0.5, label=f"low w (w = {run.w_low:g})")]
+    if free.any():
+        handles.append(Patch(color="0.4", alpha=0.6, label="free generation (no human)"))
+    axes[0].legend(handles=handles, loc="upper right", fontsize=8, ncol=len(handles))
+    fig.suptitle(f"{run.task}: model {run.model}, policy {run.policy} ({run.path.name})")
+    return _save(fig, path)
+
+
+def _dots_and_lines(ax, positions, per_model: list[list]) -> None:
+    """One dot per model at each position, a thin line joining a model's values."""
+    values = np.array([[np.nan if v is None else v for v in col] for col in per_model], dtype=float).T
+    jitter = np.linspace(-0.08, 0.08, values.shape[0]) if values.shape[0] > 1 else np.zeros(1)
+    for k, row in enumerate(values):
+        ax.plot(np.asarray(positions) + jitter[k], row, color="0.25", lw=0.8, marker="o", ms=3.5, zorder=3)
+
+
+def _bar(ax, x, summary: dict, colour: str) -> None:
+    m = summary["mean"]
+    if m is None:
+        return
+    yerr = None
+    if summary.get("ci_low") is not None:
+        yerr = [[m - summary["ci_low"]], [summary["ci_high"] - m]]
+    ax.bar(x, m, color=colour, alpha=0.75, width=0.6, yerr=yerr, capsize=5, ecolor="k", zorder=2)
+
+
+def _fmt_ci(d: dict) -> str:
+    if d.get("mean") is None:
+        return "n/a"
+    if d.get("ci_low") is None:
+        return f"{d['mean']:.3g}"
+    return f"{d['mean']:.3g} [{d['ci_low']:.3g}, {d['ci_high']:.3g}]"
+
+
+def regime_bars_figure(task: str, policy: str, effects: dict, path: Path) -> Path:
+    """Across-model means per regime (bars), 95% CI (error bars), one dot per model and a
+    line joining each model's high-w and low-w values; titles give the paired difference."""
+    n_models = len(effects["models"])
+    fig = Figure(figsize=(13, 7))
+    axes = fig.subplots(2, 3).ravel()
+    for ax, m in zip(axes, METRICS):
+        e = effects[m]
+        _bar(ax, 0, e["high"], HIGH_COLOUR)
+        _bar(ax, 1, e["low"], LOW_COLOUR)
+        _dots_and_lines(ax, [0, 1], [e["high"]["per_model"], e["low"]["per_model"]])
+        ax.set_xticks([0, 1], ["high w", "low w"])
+        ax.set_ylabel(LABELS[m], fontsize=8)
+        ax.set_title(f"{m}\nhigh − low: {_fmt_ci(e['diff_high_minus_low'])}", fontsize=9)
+    fig.suptitle(f"{task}, policy {policy}: across-model means, 95% Student-t CI (n = {n_models} models); "
+                 "dots and lines: individual models")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def policy_bars_figure(task: str, comparison: dict, path: Path) -> Path:
+    """Adaptive against each fixed policy on the pooled summary samples: bars (mean), CI
+    error bars, one dot per model, lines joining a model's values across policies."""
+    policies = ["adaptive"] + [k.removeprefix("adaptive_vs_") for k in comparison]
+    fig = Figure(figsize=(13, 7))
+    axes = fig.subplots(2, 3).ravel()
+    for ax, m in zip(axes, METRICS):
+        cols, titles = [], []
+        for i, p in enumerate(policies):
+            src = comparison[f"adaptive_vs_{policies[1]}"] if p == "adaptive" else comparison[f"adaptive_vs_{p}"]
+            summ = src[m][p]
+            _bar(ax, i, summ, POLICY_COLOURS.get(p, "0.6"))
+            cols.append(summ["per_model"])
+            if p != "adaptive":
+                titles.append(f"ad − {p}: {_fmt_ci(src[m]['diff_adaptive_minus_other'])}")
+        if len({len(c) for c in cols}) == 1:
+            _dots_and_lines(ax, list(range(len(policies))), cols)
+        ax.set_xticks(range(len(policies)), policies)
+        ax.set_ylabel(LABELS[m], fontsize=8)
+        ax.set_title(m + "\n" + "\n".join(titles), fontsize=8)
+    fig.suptitle(f"{task}: policies compared (interaction samples as in the regime statistics), "
+                 "means and 95% Student-t CI across models")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def kpca_figure(title: str, panels: list[dict], path: Path) -> Path:
+    """Rows: tasks; columns: deterministic states (KPC1 vs KPC2) and outputs (KPC1 vs its
+    one-step change). Points coloured by regime; axis labels give eigenvalue shares."""
+    fig = Figure(figsize=(11, 4.6 * len(panels)))
+    axes = np.atleast_2d(fig.subplots(len(panels), 2))
+    for row, p in zip(axes, panels):
+        for ax, kind in zip(row, ("states", "outputs")):
+            d = p.get(kind)
+            if d is None:
+                ax.text(0.5, 0.5, "no embedding (not logged, or no spread)", ha="center", va="center", transform=ax.transAxes)
+                ax.set_axis_off()
+                continue
+            high = d["high"]
+            for mask, colour, label in ((high, HIGH_COLOUR, "high w"), (~high, LOW_COLOUR, "low w")):
+                ax.scatter(d["x"][mask], d["y"][mask], s=4, color=colour, alpha=0.5, lw=0, label=label)
+            sh = d["shares"]
+            ax.set_xlabel(f"KPC1 ({100 * sh[0]:.1f}% of eigenvalues)")
+            if kind == "states":
+                ax.set_ylabel(f"KPC2 ({100 * sh[1]:.1f}% of eigenvalues)")
+                ax.set_title(f"{p['task']}: deterministic states d (layers 1+2), model {p['model']}", fontsize=9)
+            else:
+                ax.set_ylabel("ΔKPC1 (one-step change of KPC1)")
+                ax.set_title(f"{p['task']}: outputs (predicted X), model {p['model']}", fontsize=9)
+            ax.legend(loc="best", fontsize=8, markerscale=3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, path)

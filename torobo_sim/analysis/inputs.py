@@ -1,0 +1,101 @@
+"""Finding and reading the run logs that an analysis uses (MCAP only; no simulation)."""
+
+from __future__ import annotations
+
+import hashlib
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from torobo_sim.errors import UserError
+from torobo_sim.logs.reader import RunLog, read_run
+
+REQUIRED_RUN_KEYS = ("task", "model", "policy", "regulation")
+
+
+@dataclass
+class Run:
+    """One log with the labels analysis groups by."""
+
+    path: Path
+    sha256: str
+    task: str
+    model: str
+    policy: str
+    seed: object
+    w_high: float
+    w_low: float
+    log: RunLog
+
+    @property
+    def key(self) -> tuple:
+        return (self.task, self.model, self.policy)
+
+
+def collect_log_paths(items) -> list[Path]:
+    """Log files named by ``items``: files as given, folders searched recursively for
+    ``*.mcap``. UserError for a missing path or a folder without logs."""
+    found = []
+    for item in items:
+        p = Path(item)
+        if p.is_dir():
+            logs = sorted(p.rglob("*.mcap"))
+            if not logs:
+                raise UserError(f"{p}: folder holds no .mcap logs")
+            found += logs
+        elif p.is_file():
+            found.append(p)
+        else:
+            raise UserError(f"{p}: no such log file or folder")
+    seen, unique = set(), []
+    for p in found:
+        r = p.resolve()
+        if r not in seen:
+            seen.add(r)
+            unique.append(p)
+    return unique
+
+
+def sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def load_run(path: Path, states: bool = True) -> Run:
+    """Read one log and its labels; UserError naming the file and the missing metadata key."""
+    log = read_run(path, states=states)
+    meta = log.run
+    for key in REQUIRED_RUN_KEYS:
+        if key not in meta:
+            raise UserError(f"{path}: run metadata lacks the field {key!r}")
+    reg = meta["regulation"]
+    if not isinstance(reg, dict) or "w_high" not in reg or "w_low" not in reg:
+        raise UserError(f"{path}: run metadata field 'regulation' lacks w_high/w_low")
+    return Run(path=Path(path), sha256=sha256_file(path), task=str(meta["task"]), model=str(meta["model"]),
+               policy=str(meta["policy"]), seed=meta.get("seed"), w_high=float(reg["w_high"]),
+               w_low=float(reg["w_low"]), log=log)
+
+
+def load_runs(items, states: bool = True, workers: int = 2) -> list[Run]:
+    """All runs named by ``items``, in path order; UserError if two logs share task, model
+    and policy (they would be counted twice)."""
+    paths = collect_log_paths(items)
+    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
+        runs = list(pool.map(lambda p: load_run(p, states), paths))
+    by_key = {}
+    for r in runs:
+        if r.key in by_key:
+            raise UserError(f"{r.path}: same task/model/policy {'/'.join(r.key)} as {by_key[r.key].path}")
+        by_key[r.key] = r
+    return runs
+
+
+def finite_or_none(x):
+    """JSON-safe float: None for NaN/inf."""
+    x = float(x)
+    return x if np.isfinite(x) else None

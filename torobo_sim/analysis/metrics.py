@@ -1,0 +1,128 @@
+"""Per-run and across-model statistics (method.md section 7), as plain JSON-ready dicts.
+
+Order of aggregation: within one run (one task, model, policy), each metric is averaged over
+the summary samples of each regime; across the models, those per-model means are the
+replicates (n = number of models) of a Student-t mean and CI; the regime effect is the paired
+high-minus-low difference per model, and the policy effect the paired adaptive-minus-fixed
+difference per model.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from torobo_sim.analysis import samples, stats
+from torobo_sim.analysis.inputs import Run, finite_or_none
+
+METRICS = ("recon_error", "recon_error_avg", "kl_l1", "kl_l2", "pred_error", "excess_torque")
+LABELS = {
+    "recon_error": "reconstruction error ||X_t − X̄_t||² (norm. units²)",
+    "recon_error_avg": "window-mean reconstruction error E_r (norm. units²)",
+    "kl_l1": "raw KL, layer 1 (bottom) (nats)",
+    "kl_l2": "raw KL, layer 2 (top) (nats)",
+    "pred_error": "prospective prediction error (norm. units)",
+    "excess_torque": "excess torque (N·m)",
+}
+# The study's signature: sign of (high-w minus low-w) when low w does what it should
+# (lower reconstruction error, higher KL, lower prediction error, lower excess torque).
+EXPECTED_SIGN = {"recon_error": +1, "recon_error_avg": +1, "kl_l1": -1, "kl_l2": -1,
+                 "pred_error": +1, "excess_torque": +1}
+POLICIES = ("adaptive", "fixed-high", "fixed-low")
+ADAPTIVE = "adaptive"
+
+
+def run_summary(run: Run) -> dict:
+    """Per-regime means of METRICS over the run's summary samples, the sample counts per
+    regime and metric (NaNs, e.g. a missing last pred_error, are not samples), and the
+    number of meta-prior transitions in the whole run and within the summary period."""
+    s = run.log.steps
+    keep = samples.summary_mask(run.task, s["phase"], s["w"])
+    high = samples.high_w(s["w"], run.w_high)
+    out = {"file": str(run.path), "steps": int(len(s["w"])), "n_transitions": int(len(samples.transition_steps(s["w"]))),
+           "n_transitions_interaction": int(np.sum(np.asarray(s["phase"])[samples.transition_steps(s["w"])] == "interaction")),
+           "n_summary_samples": int(keep.sum())}
+    for regime, mask in (("high", keep & high), ("low", keep & ~high)):
+        r = {"n_samples": int(mask.sum())}
+        for m in METRICS:
+            v = np.asarray(s[m], dtype=float)[mask]
+            v = v[np.isfinite(v)]
+            r[m] = finite_or_none(v.mean()) if v.size else None
+            r[f"n_{m}"] = int(v.size)
+        out[regime] = r
+    pooled = {}
+    for m in METRICS:
+        v = np.asarray(s[m], dtype=float)[keep]
+        v = v[np.isfinite(v)]
+        pooled[m] = finite_or_none(v.mean()) if v.size else None
+    pooled["n_samples"] = int(keep.sum())
+    out["all"] = pooled
+    return out
+
+
+def _value(summary: dict | None, part: str, metric: str) -> float:
+    if summary is None or summary[part][metric] is None:
+        return float("nan")
+    return float(summary[part][metric])
+
+
+def regime_effects(per_model: dict) -> dict:
+    """For one task and policy: per metric, the across-model mean/CI of each regime and the
+    paired high-minus-low difference. ``per_model`` maps model -> run_summary."""
+    models = sorted(per_model)
+    out = {"models": models}
+    for m in METRICS:
+        hi = [_value(per_model[k], "high", m) for k in models]
+        lo = [_value(per_model[k], "low", m) for k in models]
+        out[m] = {"high": {**stats.mean_ci(hi), "per_model": [finite_or_none(x) for x in hi]},
+                  "low": {**stats.mean_ci(lo), "per_model": [finite_or_none(x) for x in lo]},
+                  "diff_high_minus_low": stats.paired_difference(hi, lo)}
+    out["n_samples"] = {r: [per_model[k][r]["n_samples"] for k in models] for r in samples.REGIMES}
+    out["n_transitions"] = [per_model[k]["n_transitions"] for k in models]
+    return out
+
+
+def policy_effects(by_policy: dict) -> dict:
+    """For one task: adaptive against each fixed policy, on the pooled summary samples of
+    each run. Per metric: across-model mean/CI of both policies and the paired
+    adaptive-minus-fixed difference (models present under both policies)."""
+    out = {}
+    if ADAPTIVE not in by_policy:
+        return out
+    for other in (p for p in POLICIES if p != ADAPTIVE and p in by_policy):
+        models = sorted(set(by_policy[ADAPTIVE]) & set(by_policy[other]))
+        if not models:
+            continue
+        comp = {"models": models}
+        for m in METRICS:
+            a = [_value(by_policy[ADAPTIVE][k], "all", m) for k in models]
+            b = [_value(by_policy[other][k], "all", m) for k in models]
+            comp[m] = {ADAPTIVE: {**stats.mean_ci(a), "per_model": [finite_or_none(x) for x in a]},
+                       other: {**stats.mean_ci(b), "per_model": [finite_or_none(x) for x in b]},
+                       "diff_adaptive_minus_other": stats.paired_difference(a, b)}
+        out[f"adaptive_vs_{other}"] = comp
+    return out
+
+
+def effect_verdict(metric: str, diff: dict) -> str:
+    """'holds' (CI excludes zero in the expected direction), 'reversed' (excludes zero, the
+    other way), 'not shown' (CI includes zero) or 'undefined' (fewer than two models)."""
+    if diff.get("ci_low") is None:
+        return "undefined"
+    if not stats.ci_excludes_zero(diff):
+        return "not shown"
+    return "holds" if np.sign(diff["mean"]) == EXPECTED_SIGN[metric] else "reversed"
+
+
+def analyse(runs: list[Run]) -> dict:
+    """All statistics of a set of runs: per run, per task x policy regime effects, and per
+    task the policy comparison."""
+    tree = {}
+    for r in runs:
+        tree.setdefault(r.task, {}).setdefault(r.policy, {})[r.model] = run_summary(r)
+    effects, policies, verdicts = {}, {}, {}
+    for task in sorted(tree):
+        effects[task] = {p: regime_effects(tree[task][p]) for p in sorted(tree[task])}
+        policies[task] = policy_effects(tree[task])
+        if ADAPTIVE in effects[task]:
+            verdicts[task] = {m: effect_verdict(m, effects[task][ADAPTIVE][m]["diff_high_minus_low"]) for m in METRICS}
+    return {"runs": tree, "regime_effects": effects, "policy_comparison": policies, "signature": verdicts}

@@ -1,0 +1,88 @@
+"""``analyze``: logs in, metrics.json + report.md + figures out (reads MCAP logs only)."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from torobo_sim import __version__
+from torobo_sim.analysis import figures, latent, metrics, report, samples
+from torobo_sim.analysis.inputs import load_runs
+from torobo_sim.analysis.output import prepare_out_dir, write_json, write_text
+
+OUTPUT_NAMES = ("metrics.json", "report.md", "figures")
+
+
+def figure_run(runs, task):
+    """The run whose time series is drawn for a task: the first model's adaptive run."""
+    cands = [r for r in runs if r.task == task]
+    adaptive = [r for r in cands if r.policy == metrics.ADAPTIVE]
+    return sorted(adaptive or cands, key=lambda r: (r.model, r.policy))[0]
+
+
+def compute(runs) -> dict:
+    """Statistics and KPCA of a set of runs (no files written)."""
+    result = {"generated_by": "torobo-sim analyze", "version": __version__,
+              "inputs": [{"file": str(r.path), "sha256": r.sha256, "task": r.task, "model": r.model,
+                          "policy": r.policy, "seed": r.seed, "steps": len(r.log)} for r in runs],
+              "rules": {"regime": "high where w == w_high (run metadata 'regulation'), else low",
+                        "structured_tasks": list(samples.STRUCTURED_TASKS),
+                        "structured_summary": "phase == 'interaction', minus the first settle_steps steps under each new w",
+                        "other_tasks_summary": "all steps", "settle_steps": samples.SETTLE_STEPS,
+                        "ci": "95% Student-t across models (n = models); paired differences per model"},
+              "metrics": list(metrics.METRICS)}
+    result.update(metrics.analyse(runs))
+    result["kpca"], kpca_panels = {}, {}
+    tasks = {r.task for r in runs}
+    for group in latent.GROUPS:
+        if tasks & set(group):
+            k = latent.kpca_group(runs, [t for t in group if t in tasks])
+            if k is not None:
+                name = latent.group_name(k["tasks"])
+                kpca_panels[name] = k.pop("panels")
+                result["kpca"][name] = k
+    return result, kpca_panels
+
+
+def draw(runs, result: dict, kpca_panels: dict, fig_dir: Path, rel: str = "figures") -> dict:
+    """All figures into ``fig_dir``; returns task -> kind -> relative path."""
+    fig_dir.mkdir(exist_ok=True)
+    out = {}
+    for task in sorted(result["regime_effects"]):
+        f = out.setdefault(task, {})
+        figures.timeseries_figure(figure_run(runs, task), fig_dir / f"{task}_timeseries.png")
+        f["timeseries"] = f"{rel}/{task}_timeseries.png"
+        if metrics.ADAPTIVE in result["regime_effects"][task]:
+            figures.regime_bars_figure(task, metrics.ADAPTIVE, result["regime_effects"][task][metrics.ADAPTIVE],
+                                       fig_dir / f"{task}_regimes.png")
+            f["regimes"] = f"{rel}/{task}_regimes.png"
+        if result["policy_comparison"].get(task):
+            figures.policy_bars_figure(task, result["policy_comparison"][task], fig_dir / f"{task}_policies.png")
+            f["policies"] = f"{rel}/{task}_policies.png"
+    out["kpca"] = {}
+    for name, panels in kpca_panels.items():
+        fname = f"kpca_{name.replace('+', '_')}.png"
+        k = result["kpca"][name]
+        figures.kpca_figure(f"Kernel PCA (RBF), {name.replace('+', ' and ')} in one embedding; model {k['model']}",
+                            panels, fig_dir / fname)
+        out["kpca"][name] = f"{rel}/{fname}"
+    return out
+
+
+def analyze(items, out_dir, force: bool = False) -> dict:
+    """Read the logs, compute, write metrics.json, report.md and figures/ under out_dir.
+    Returns the result with ``timing`` (read_s, compute_s, figures_s, write_s)."""
+    out_dir = prepare_out_dir(Path(out_dir), OUTPUT_NAMES[:2], force)
+    t0 = time.perf_counter()
+    runs = load_runs(items)
+    t1 = time.perf_counter()
+    result, panels = compute(runs)
+    t2 = time.perf_counter()
+    result["figures"] = draw(runs, result, panels, out_dir / "figures")
+    t3 = time.perf_counter()
+    write_json(out_dir / "metrics.json", result)
+    write_text(out_dir / "report.md", report.render(result))
+    t4 = time.perf_counter()
+    result["timing"] = {"read_s": t1 - t0, "compute_s": t2 - t1, "figures_s": t3 - t2, "write_s": t4 - t3,
+                        "runs": len(runs)}
+    return result

@@ -1,0 +1,157 @@
+"""report.md: the study's tables (means, 95% CIs, paired differences) per task and metric,
+the policy comparison, and a plain statement of which regime effects hold."""
+
+from __future__ import annotations
+
+from torobo_sim.analysis import samples
+from torobo_sim.analysis.metrics import ADAPTIVE, EXPECTED_SIGN, LABELS, METRICS, effect_verdict
+from torobo_sim.analysis.stats import ci_excludes_zero
+
+SIGNATURE = {  # what low w should do, per metric (the study's signature)
+    "recon_error": "lower reconstruction error (instantaneous)",
+    "recon_error_avg": "lower window-mean reconstruction error E_r",
+    "kl_l1": "higher KL in layer 1",
+    "kl_l2": "higher KL in layer 2",
+    "pred_error": "lower prospective prediction error",
+    "excess_torque": "lower excess torque",
+}
+
+
+def fmt(x, digits: int = 4) -> str:
+    return "n/a" if x is None else f"{x:.{digits}g}"
+
+
+def fmt_ci(d: dict) -> str:
+    if d.get("mean") is None:
+        return "n/a"
+    if d.get("ci_low") is None:
+        return f"{fmt(d['mean'])} (no CI, n = {d['n']})"
+    return f"{fmt(d['mean'])} [{fmt(d['ci_low'])}, {fmt(d['ci_high'])}]"
+
+
+def regime_table(effects: dict) -> list[str]:
+    lines = ["| metric | high-w mean [95% CI] | low-w mean [95% CI] | high − low [95% CI] | expected sign | verdict |",
+             "|---|---|---|---|---|---|"]
+    for m in METRICS:
+        e = effects[m]
+        d = e["diff_high_minus_low"]
+        lines.append(f"| {m} | {fmt_ci(e['high'])} | {fmt_ci(e['low'])} | {fmt_ci(d)} | "
+                     f"{'+' if EXPECTED_SIGN[m] > 0 else '−'} | {effect_verdict(m, d)} |")
+    return lines
+
+
+def samples_table(effects: dict) -> list[str]:
+    lines = ["| model | high-w samples | low-w samples | transitions |", "|---|---|---|---|"]
+    for i, model in enumerate(effects["models"]):
+        lines.append(f"| {model} | {effects['n_samples']['high'][i]} | {effects['n_samples']['low'][i]} | "
+                     f"{effects['n_transitions'][i]} |")
+    return lines
+
+
+def regime_statement(task: str, effects: dict) -> str:
+    """One plain paragraph: which regime effects hold, which are reversed, which not shown."""
+    groups = {"holds": [], "reversed": [], "not shown": [], "undefined": []}
+    for m in METRICS:
+        groups[effect_verdict(m, effects[m]["diff_high_minus_low"])].append(m)
+    parts = [f"**{task}** (adaptive policy, n = {len(effects['models'])} models):"]
+    if groups["holds"]:
+        parts.append("the CI of the high − low difference excludes zero in the expected direction for "
+                     + ", ".join(f"{m} (low w gives {SIGNATURE[m]})" for m in groups["holds"]) + ";")
+    else:
+        parts.append("no regime effect holds with a CI that excludes zero in the expected direction;")
+    if groups["reversed"]:
+        parts.append("the CI excludes zero but in the opposite direction for " + ", ".join(groups["reversed"]) + ";")
+    if groups["not shown"]:
+        parts.append("the CI includes zero (effect not shown) for " + ", ".join(groups["not shown"]) + ";")
+    if groups["undefined"]:
+        parts.append("no CI could be formed (a regime missing, or fewer than two models) for " + ", ".join(groups["undefined"]) + ";")
+    return " ".join(parts).rstrip(";") + "."
+
+
+def policy_table(comparison: dict) -> list[str]:
+    others = [k.removeprefix("adaptive_vs_") for k in comparison]
+    head = "| metric | adaptive | " + " | ".join(others) + " | " + " | ".join(f"adaptive − {o} [95% CI]" for o in others) + " |"
+    lines = [head, "|" + "---|" * (2 + 2 * len(others))]
+    for m in METRICS:
+        first = comparison[f"adaptive_vs_{others[0]}"][m][ADAPTIVE]
+        cells = [fmt_ci(first)] + [fmt_ci(comparison[f"adaptive_vs_{o}"][m][o]) for o in others]
+        diffs = []
+        for o in others:
+            d = comparison[f"adaptive_vs_{o}"][m]["diff_adaptive_minus_other"]
+            diffs.append(fmt_ci(d) + (" *" if ci_excludes_zero(d) else ""))
+        lines.append(f"| {m} | " + " | ".join(cells) + " | " + " | ".join(diffs) + " |")
+    lines.append("")
+    lines.append("`*`: the 95% CI of the paired difference excludes zero.")
+    return lines
+
+
+def policy_statement(task: str, comparison: dict) -> str:
+    parts = []
+    for key, comp in comparison.items():
+        other = key.removeprefix("adaptive_vs_")
+        lower = [m for m in METRICS if ci_excludes_zero(comp[m]["diff_adaptive_minus_other"]) and comp[m]["diff_adaptive_minus_other"]["mean"] < 0]
+        higher = [m for m in METRICS if ci_excludes_zero(comp[m]["diff_adaptive_minus_other"]) and comp[m]["diff_adaptive_minus_other"]["mean"] > 0]
+        none = [m for m in METRICS if m not in lower + higher]
+        s = f"against {other} (n = {len(comp['models'])}): adaptive is lower in {', '.join(lower) or 'none'}, higher in {', '.join(higher) or 'none'}"
+        s += f"; no difference shown (CI includes zero) in {', '.join(none) or 'none'}"
+        parts.append(s)
+    return f"**{task}** policies — " + "; ".join(parts) + "."
+
+
+def rules_text() -> list[str]:
+    return [
+        "- Regime of a step: high-w where the active meta-prior w equals the run's w_H, else low-w.",
+        f"- Summary samples, {', '.join(samples.STRUCTURED_TASKS)}: interaction steps only (phase = 'interaction'), "
+        f"without the first {samples.SETTLE_STEPS} steps under each new meta-prior (steps t0 .. t0+{samples.SETTLE_STEPS - 1} "
+        "after a transition at t0, where w_t0 ≠ w_t0−1). Task 3: every step. NaN values (pred_error of the last step) are not samples.",
+        "- Within a run, each metric is averaged over its summary samples per regime (one value per model and regime; time steps are not replicates).",
+        "- Across models: mean and 95% Student-t CI, mean ± t(0.975, n−1)·s/√n; regime effect: the paired high − low difference per model, its mean and CI.",
+        "- Policies: each run's metric averaged over all its summary samples (both regimes); paired adaptive − fixed difference per model.",
+    ]
+
+
+def render(result: dict, title: str = "Analysis report") -> str:
+    """The whole report.md from the analysis result (metrics.json content + figure paths)."""
+    L = [f"# {title}", "", f"{len(result['inputs'])} run logs; generated by `{result['generated_by']}` "
+         f"(torobo_sim {result['version']}). Every number below is in metrics.json, which lists each input file with its sha256.", ""]
+    L += ["## Rules", ""] + rules_text() + [""]
+    L += ["## Metrics", ""] + [f"- `{m}`: {LABELS[m]}" for m in METRICS] + [""]
+    figs = result["figures"]
+    for task in sorted(result["regime_effects"]):
+        L += [f"## {task}", ""]
+        effects = result["regime_effects"][task]
+        if ADAPTIVE in effects:
+            e = effects[ADAPTIVE]
+            L += [f"### Regime effects (adaptive policy, n = {len(e['models'])} models: {', '.join(e['models'])})", ""]
+            L += regime_table(e) + [""]
+            L += [regime_statement(task, e), ""]
+            L += ["Samples per model (after exclusions) and meta-prior transitions per run:", ""] + samples_table(e) + [""]
+        else:
+            L += ["No adaptive runs: no regime comparison.", ""]
+        for pol in sorted(p for p in effects if p != ADAPTIVE):
+            e = effects[pol]
+            L += [f"### Policy {pol}: per-regime means (n = {len(e['models'])} models)", "",
+                  "| metric | high-w mean [95% CI] | low-w mean [95% CI] |", "|---|---|---|"]
+            L += [f"| {m} | {fmt_ci(e[m]['high'])} | {fmt_ci(e[m]['low'])} |" for m in METRICS] + [""]
+        comp = result["policy_comparison"].get(task)
+        if comp:
+            L += ["### Adaptive against fixed policies", ""] + policy_table(comp) + ["", policy_statement(task, comp), ""]
+        L += ["### Figures", ""]
+        L += [f"![{task} {kind}]({figs[task][kind]})" for kind in ("timeseries", "regimes", "policies") if kind in figs.get(task, {})]
+        L += [""]
+    if result.get("kpca"):
+        L += ["## Kernel PCA (RBF)", ""]
+        for name, k in result["kpca"].items():
+            L += [f"### {name} (model {k['model']}, {k['policy']} runs)", ""]
+            for kind in ("states", "outputs"):
+                d = k.get(kind)
+                if d is None or "skipped" in d:
+                    L.append(f"- {kind}: " + ("not logged" if d is None else d["skipped"]))
+                    continue
+                L.append(f"- {kind} ({d['input']}): eigenvalue shares KPC1 {100 * d['eigenvalue_shares'][0]:.1f}%, "
+                         f"KPC2 {100 * d['eigenvalue_shares'][1]:.1f}%; gamma {d['gamma']:.3g} ({d['gamma_rule']}); "
+                         f"fitted on {d['n_fit']} of {d['n_pool']} pooled samples (subsample seed {d['subsample_seed']})")
+            L += ["", f"![kernel PCA {name}]({figs['kpca'][name]})", ""]
+    L += ["## Inputs", "", "| file | sha256 | task | model | policy | steps |", "|---|---|---|---|---|---|"]
+    L += [f"| {i['file']} | `{i['sha256']}` | {i['task']} | {i['model']} | {i['policy']} | {i['steps']} |" for i in result["inputs"]]
+    return "\n".join(L) + "\n"
