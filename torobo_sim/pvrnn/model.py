@@ -168,6 +168,30 @@ class PVRNN(nn.Module):
                               self.w_zd[1], [(self.w_bottom_up, state.d[0])])
         return State([h1, h2], [d1, d2])
 
+    def _fused_updates(self, state: State, z: list):
+        """``state_update`` of both layers for all T steps, with the two layers' weights fused
+        into one matrix so each step is one matmul (same equation, same previous-step inputs):
+
+            [u^1_t | u^2_t] = [d^1_{t-1} | d^2_{t-1}] @ [[W11, W21], [W12, W22]]^T + [W^{11}_zd z^1_t + b^1 | W^{22}_zd z^2_t + b^2]
+            h_t = (1 - 1/tau) h_{t-1} + u_t / tau,   d_t = tanh(h_t)
+        Returns ([d^1 (B, T, D1), d^2 (B, T, D2)], final State)."""
+        D1, D2 = self.config.d_sizes
+        tau = torch.cat([torch.full((D1,), self.config.taus[0]), torch.full((D2,), self.config.taus[1])]).to(z[0].dtype)
+        W = torch.cat([torch.cat([self.w_dd[0].weight, self.w_top_down.weight], 1),
+                       torch.cat([self.w_bottom_up.weight, self.w_dd[1].weight], 1)], 0)  # (D1+D2, D1+D2)
+        zin = torch.cat([self.w_zd[0](z[0]) + self.w_dd[0].bias, self.w_zd[1](z[1]) + self.w_dd[1].bias], -1)
+        zin = zin / tau  # (B, T, D1+D2)
+        Wt = (W / tau[:, None]).t()
+        leak = 1.0 - 1.0 / tau
+        h = torch.cat(state.h, -1); d = torch.cat(state.d, -1)
+        ds = []
+        for zin_t in zin.transpose(0, 1).unbind(0):  # unbind: cheap backward (no per-step zero fill)
+            h = torch.addmm(zin_t, d, Wt) + leak * h
+            d = torch.tanh(h)
+            ds.append(d)
+        dall = torch.stack(ds, 1)
+        return [dall[..., :D1], dall[..., D1:]], State([h[:, :D1], h[:, D1:]], [d[:, :D1], d[:, D1:]])
+
     def forward(self, a_mu: list, a_sigma: list, eps: list | None = None, state0: State | None = None,
                 t0: torch.Tensor | bool = True):
         """Posterior pass over T steps.
@@ -177,31 +201,32 @@ class PVRNN(nn.Module):
         true t = 0 (unit-Gaussian prior), a bool or a (B,) bool tensor.
         Returns a dict: x_bar (B, T, 4), kl (B, T, 2) raw per layer, d1 (B, T, D1), d2 (B, T, D2),
         mu_p / sigma_p / mu_q / sigma_q (per layer, (B, T, z_l)), state (the final State).
+
+        The posterior and z do not depend on the state, so they are computed for all steps at
+        once; only the state update loops over time; priors, KL and outputs are then computed
+        for all steps from the stacked states (the same equations, fewer interpreter calls).
         """
         B, T = a_mu[0].shape[:2]
         state = state0 if state0 is not None else self.zero_state(B, a_mu[0].dtype)
         if not torch.is_tensor(t0):
             t0 = torch.full((B,), bool(t0))
-        rec = {k: [] for k in ("x_bar", "kl", "d1", "d2", "mu_p0", "mu_p1", "sp0", "sp1", "mq0", "mq1", "sq0", "sq1")}
-        for t in range(T):
-            pri = self.priors(state, t0 if t == 0 else None)
-            z, kls = [], []
-            for l in range(2):
-                mu_q, sigma_q = posterior(a_mu[l][:, t], a_sigma[l][:, t])
-                e = eps[l][:, t] if eps is not None else torch.zeros_like(mu_q)
-                z.append(sample_z(mu_q, sigma_q, e))
-                kls.append(kl_diag_gaussians(mu_q, sigma_q, *pri[l]))
-                rec[f"mu_p{l}"].append(pri[l][0]); rec[f"sp{l}"].append(pri[l][1])
-                rec[f"mq{l}"].append(mu_q); rec[f"sq{l}"].append(sigma_q)
-            state = self.step(state, z)
-            rec["x_bar"].append(output(state.d[0], self.w_out))
-            rec["kl"].append(torch.stack(kls, -1))
-            rec["d1"].append(state.d[0]); rec["d2"].append(state.d[1])
-        st = {k: torch.stack(v, 1) for k, v in rec.items()}
+        post = [posterior(a_mu[l], a_sigma[l]) for l in range(2)]
+        z = [sample_z(m, s, eps[l] if eps is not None else torch.zeros_like(m)) for l, (m, s) in enumerate(post)]
+        d_prev = [state.d[0], state.d[1]]
+        d, state = self._fused_updates(state, z)
+        mu_p, sigma_p, kls = [], [], []
+        for l in range(2):
+            prev = torch.cat([d_prev[l][:, None], d[l][:, :-1]], 1)  # d^l_{t-1} for t = 0..T-1
+            m, s = prior(prev, self.prior_mu[l], self.prior_sigma[l])
+            first = t0[:, None, None] & (torch.arange(T) == 0)[None, :, None]
+            m = torch.where(first, torch.zeros_like(m), m)
+            s = torch.where(first, torch.ones_like(s), s)
+            mu_p.append(m); sigma_p.append(s)
+            kls.append(kl_diag_gaussians(post[l][0], post[l][1], m, s))
         return {
-            "x_bar": st["x_bar"], "kl": st["kl"], "d1": st["d1"], "d2": st["d2"],
-            "mu_p": [st["mu_p0"], st["mu_p1"]], "sigma_p": [st["sp0"], st["sp1"]],
-            "mu_q": [st["mq0"], st["mq1"]], "sigma_q": [st["sq0"], st["sq1"]], "state": state,
+            "x_bar": output(d[0], self.w_out), "kl": torch.stack(kls, -1), "d1": d[0], "d2": d[1],
+            "mu_p": mu_p, "sigma_p": sigma_p, "mu_q": [p[0] for p in post], "sigma_q": [p[1] for p in post],
+            "state": state,
         }
 
     @torch.no_grad()

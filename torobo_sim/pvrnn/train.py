@@ -34,7 +34,7 @@ W_TRAIN = (0.01, 0.01)
 LR = 1e-3
 SCHEDULES = {
     # name: (chunk_len or None for full BPTT, default epochs)
-    "default": (100, 4000),
+    "default": (100, 5000),
     "paper": (None, 50_000),
 }
 TASK3_GLOB = "kinesthetic_seed*.npz"
