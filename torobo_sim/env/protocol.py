@@ -196,3 +196,23 @@ def make_protocol(name: str, phases, primitives, human: dict, description: str =
                                 "temp": 0.005, "w_initial": "high"},
                     inference={"window": 100, "iterations": 30, "lr": 0.1},
                     human=dict(human), phases=tuple(phases), primitives=tuple(primitives))
+
+
+def main(argv=None) -> int:
+    """``python -m torobo_sim.env.protocol FILE...``: validate task files, print a summary."""
+    import sys
+
+    files = sys.argv[1:] if argv is None else argv
+    try:
+        for f in files:
+            p = load_protocol(f)
+            n_int = sum(ph == "interaction" for ph in p.phases)
+            print(f"{f}: {p.name}, {p.total_steps} steps ({n_int} interaction), data {p.data}")
+    except UserError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

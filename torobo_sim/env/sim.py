@@ -123,8 +123,13 @@ class ToroboTask(control.Task):
             self._posture = rm.hold_posture(m)
             self._lo = m.jnt_range[self._obs_q, 0].copy()
             self._hi = m.jnt_range[self._obs_q, 1].copy()
-            self._badqacc = int(mujoco.mjtWarning.mjWARN_BADQACC)
+            self._bad = [int(w) for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
+                                          mujoco.mjtWarning.mjWARN_BADQACC)]
             self._bound = physics
+
+    def _bad_count(self, d) -> int:
+        """MuJoCo's count of bad qpos/qvel/qacc warnings (it resets the state when they fire)."""
+        return sum(int(d.warning[w].number) for w in self._bad)
 
     def initialize_episode(self, physics):
         self._bind(physics)
@@ -137,7 +142,7 @@ class ToroboTask(control.Task):
         self.human.reset()
         physics._force_sum[:] = 0.0
         physics._force_mag_sum[:] = 0.0
-        self._warn0 = int(d.warning[self._badqacc].number)
+        self._warn0 = self._bad_count(d)
         self.step_index = 0
         self._excess = 0.0
 
@@ -155,7 +160,7 @@ class ToroboTask(control.Task):
     def after_step(self, physics):
         d = physics.data.ptr
         if (not np.all(np.isfinite(d.qpos)) or not np.all(np.isfinite(d.qvel))
-                or int(d.warning[self._badqacc].number) > self._warn0):
+                or self._bad_count(d) > self._warn0):
             raise SimulationDiverged(
                 f"simulation diverged at network step {self.step_index} (t = {d.time:.3f} s): "
                 "non-finite or unstable state")
