@@ -155,7 +155,7 @@ def test_simulator_nan_discards_the_log(tmp_path, monkeypatch):
         real_step = sim.step
 
         def step(q_target):
-            if sim.steps_taken >= 7:
+            if sim.task.step_index >= 7:
                 q_target = np.full(4, np.nan)
             return real_step(q_target)
 

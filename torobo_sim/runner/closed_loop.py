@@ -70,7 +70,8 @@ def apply_overrides(protocol, overrides: dict | None):
     for key, value in overrides.items():
         section, _, name = key.partition(".")
         if not name or not isinstance(getattr(protocol, section, None), dict):
-            raise UserError(f"override {key!r}: expected SECTION.KEY with SECTION one of regulation, inference, human, controller")
+            raise UserError(f"override {key!r}: expected SECTION.KEY with SECTION one of "
+                            "regulation, inference, human, controller")
         sections.setdefault(section, dict(getattr(protocol, section)))[name] = value
     return dataclasses.replace(protocol, **sections)
 
@@ -94,7 +95,9 @@ def run_episode(task, model_path, policy: str = "adaptive", seed: int = 0, steps
     if policy not in POLICIES:
         raise UserError(f"unknown policy {policy!r}: expected one of {', '.join(POLICIES)}")
     task_file = resolve_task(task)
-    protocol = apply_overrides(load_protocol(task_file), overrides)
+    overrides = dict(overrides or {})
+    controller = {k.split(".", 1)[1]: overrides[k] for k in list(overrides) if k.startswith("controller.")}
+    protocol = apply_overrides(load_protocol(task_file), {k: v for k, v in overrides.items() if not k.startswith("controller.")})
     model_path = Path(model_path)
     model, meta = load_model(model_path)
     if meta.get("data") != protocol.data:
@@ -107,7 +110,7 @@ def run_episode(task, model_path, policy: str = "adaptive", seed: int = 0, steps
 
     seeds = {"run": int(seed), "regulator": int(seed), "inference": int(seed) + 1,
              "human": int(protocol.human.get("seed", 0)) + int(seed)}
-    sim = environment.make(protocol, seeds["human"])
+    sim = environment.make(protocol, seeds["human"], controller=controller)
     er = ErrorRegression(model, window=int(protocol.inference["window"]),
                          iterations=int(protocol.inference["iterations"]),
                          lr=float(protocol.inference["lr"]), seed=seeds["inference"])
@@ -118,7 +121,7 @@ def run_episode(task, model_path, policy: str = "adaptive", seed: int = 0, steps
         "model": model_path.stem, "model_path": str(model_path), "model_sha256": sha256_file(model_path),
         "model_data": meta.get("data"), "policy": policy, "seed": int(seed), "seeds": seeds,
         "steps": total, "regulation": protocol.regulation, "inference": protocol.inference,
-        "human": protocol.human, "overrides": overrides or {}, "version": __version__,
+        "human": protocol.human, "overrides": overrides, "version": __version__,
         "network_hz": sim.network_hz, "physics_hz": sim.physics_hz,
         "observed_joints": list(sim.observed_joints),
     }
@@ -154,7 +157,7 @@ def run_episode(task, model_path, policy: str = "adaptive", seed: int = 0, steps
                     "q_obs": obs.q, "q_target": q_target, "x_obs": x_t, "x_pred": x_pred,
                     "x_recon": res.recon_window[-1], "recon_error": res.recon_error,
                     "recon_error_avg": res.recon_error_avg, "kl_l1": res.kl[0], "kl_l2": res.kl[1],
-                    "excess_torque": obs.excess_torque, "human_force": obs.human_force,
+                    "excess_torque": obs.excess_torque, "human_force": float(np.sum(obs.human_force)),
                     "human_force_vec": obs.human_force_vec, "hand_pos": obs.hand_pos,
                     "free_energy": res.free_energy_after, "er_iterations": er.iterations,
                 }

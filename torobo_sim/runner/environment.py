@@ -1,0 +1,26 @@
+"""The runner's handle on the simulated world: the dm_control task loop of
+``torobo_sim.env.sim`` (robot + impedance controller + scripted human) for one protocol."""
+
+from __future__ import annotations
+
+from torobo_sim.errors import UserError
+
+CONTROLLER_OPTIONS = ("gain_scale",)
+
+
+def make(protocol, human_seed: int, controller: dict | None = None):
+    """A ``Simulation`` of ``protocol`` with the human seeded by ``human_seed``.
+
+    ``controller``: optional ``{"gain_scale": s}`` multiplying every joint's Kp and Kd
+    (used by the regression tests to plant a change).
+    """
+    from torobo_sim.env.sim import Simulation
+
+    sim = Simulation(protocol, human_seed=human_seed)
+    for key, value in (controller or {}).items():
+        if key not in CONTROLLER_OPTIONS:
+            raise UserError(f"override controller.{key}: expected one of {', '.join(CONTROLLER_OPTIONS)}")
+        if key == "gain_scale":
+            sim.task.controller.kp *= float(value)
+            sim.task.controller.kd *= float(value)
+    return sim
