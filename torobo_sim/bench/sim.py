@@ -61,6 +61,23 @@ def _loop(which: str, n_net: int) -> float:
     return n_net * S * rm.PHYSICS_DT / wall
 
 
+def _env_loop(n_net: int) -> float:
+    """The same full loop through the dm_control Environment (TimeStep wrapping included)."""
+    from torobo_sim.env.protocol import make_protocol
+    from torobo_sim.env.sim import make_env
+    from torobo_sim.robot.joints import denormalise
+
+    protocol = make_protocol("bench", ["interaction"] * n_net, ["B"] * n_net,
+                             {"stiffness": 400.0, "damping": 40.0, "max_force": 60.0, "seed": 0})
+    env = make_env(protocol)
+    env.reset()
+    action = denormalise(np.zeros(4))
+    t0 = time.perf_counter()
+    for _ in range(n_net):
+        env.step(action)
+    return n_net * 50 * 0.002 / (time.perf_counter() - t0)
+
+
 def run(quick: bool = False) -> dict:
     try:
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})  # one core
@@ -73,11 +90,15 @@ def run(quick: bool = False) -> dict:
         xs = [_loop(which, n_net) for _ in range(repeats)]
         results[which] = {"x_real_time_median": float(np.median(xs)), "x_real_time_all": [float(x) for x in xs],
                           "physics_steps_per_s": float(np.median(xs) / 0.002)}
+    xs = [_env_loop(n_net) for _ in range(repeats)]
+    results["dm_control env step (full loop)"] = {"x_real_time_median": float(np.median(xs)),
+                                                  "x_real_time_all": [float(x) for x in xs],
+                                                  "physics_steps_per_s": float(np.median(xs) / 0.002)}
     base = results["physics"]["x_real_time_median"]
     print(f"500 Hz physics, {n_net * 50} physics steps per repeat, median of {repeats}, one core")
-    print(f"  {'path':<28}{'x real time':>12}{'physics steps/s':>17}{'vs physics':>12}")
+    print(f"  {'path':<34}{'x real time':>12}{'physics steps/s':>17}{'vs physics':>12}")
     for which, r in results.items():
-        print(f"  {which:<28}{r['x_real_time_median']:>12.1f}{r['physics_steps_per_s']:>17.0f}"
+        print(f"  {which:<34}{r['x_real_time_median']:>12.1f}{r['physics_steps_per_s']:>17.0f}"
               f"{r['x_real_time_median'] / base:>12.2f}")
     full = results["physics+controller+human"]["x_real_time_median"]
     verdict = "PASS" if full >= GOAL else "BELOW GOAL"
