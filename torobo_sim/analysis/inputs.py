@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 
 from torobo_sim.errors import UserError
-from torobo_sim.logs.reader import RunLog, read_run
+from torobo_sim.logs import schema
+from torobo_sim.logs.reader import RunLog, iter_topic, read_run
 
 REQUIRED_RUN_KEYS = ("task", "model", "policy", "regulation")
 
@@ -93,6 +94,17 @@ def load_runs(items, states: bool = True, workers: int = 2) -> list[Run]:
             raise UserError(f"{r.path}: same task/model/policy {'/'.join(r.key)} as {by_key[r.key].path}")
         by_key[r.key] = r
     return runs
+
+
+def ensure_states(run: Run) -> dict:
+    """The run's latent states (read on first use: most analyses need them for few runs)."""
+    if not run.log.states:
+        msgs = [m for _t, m in iter_topic(run.path, [schema.STATES_TOPIC])]
+        if msgs:
+            run.log.states = {"step": np.array([m.step for m in msgs]), "w": np.array([m.w for m in msgs]),
+                              "d_l1": np.array([list(m.d_l1) for m in msgs], dtype=float),
+                              "d_l2": np.array([list(m.d_l2) for m in msgs], dtype=float)}
+    return run.log.states
 
 
 def finite_or_none(x):

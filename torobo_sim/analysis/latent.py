@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from torobo_sim.analysis import samples
+from torobo_sim.analysis.inputs import ensure_states
 from torobo_sim.analysis.kpca import SEED, DegenerateSamples, Embedding
 
 GROUPS = (("task1", "task2"), ("task3",))
@@ -18,7 +19,7 @@ def group_name(group) -> str:
 
 def _states_rows(run) -> np.ndarray | None:
     """d_l1 ⊕ d_l2 per step row of the log (aligned by step index); None if not logged."""
-    st = run.log.states
+    st = ensure_states(run)
     if not st or len(st.get("step", [])) == 0:
         return None
     pos = {int(s): i for i, s in enumerate(st["step"])}

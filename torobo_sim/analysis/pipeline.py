@@ -7,7 +7,7 @@ from pathlib import Path
 
 from torobo_sim import __version__
 from torobo_sim.analysis import figures, latent, metrics, report, samples
-from torobo_sim.analysis.inputs import load_runs
+from torobo_sim.analysis.inputs import ensure_states, load_runs
 from torobo_sim.analysis.output import prepare_out_dir, write_json, write_text
 
 OUTPUT_NAMES = ("metrics.json", "report.md", "figures")
@@ -69,12 +69,22 @@ def draw(runs, result: dict, kpca_panels: dict, fig_dir: Path, rel: str = "figur
     return out
 
 
+def read_logs(items) -> list:
+    """All runs' step channels, plus the latent states of the runs the KPCA uses (only
+    those: the states are half of a log's messages)."""
+    runs = load_runs(items, states=False)
+    for group in latent.GROUPS:
+        for r in latent.pick_runs(runs, group)[1]:
+            ensure_states(r)
+    return runs
+
+
 def analyze(items, out_dir, force: bool = False) -> dict:
     """Read the logs, compute, write metrics.json, report.md and figures/ under out_dir.
     Returns the result with ``timing`` (read_s, compute_s, figures_s, write_s)."""
-    out_dir = prepare_out_dir(Path(out_dir), OUTPUT_NAMES[:2], force)
+    out_dir = prepare_out_dir(Path(out_dir), OUTPUT_NAMES, force)
     t0 = time.perf_counter()
-    runs = load_runs(items)
+    runs = read_logs(items)
     t1 = time.perf_counter()
     result, panels = compute(runs)
     t2 = time.perf_counter()
