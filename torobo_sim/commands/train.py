@@ -10,6 +10,7 @@ def configure(p):
     p.add_argument("--resume", action="store_true", help="continue from runs/train/NAME.state.pt")
     p.add_argument("--out", required=True, help="checkpoint path, e.g. models/pfsm_seed0.pt")
     p.add_argument("--force", action="store_true", help="overwrite an existing checkpoint")
+    p.add_argument("--init", metavar="CKPT", help="start from this checkpoint's weights (fine-tuning)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -17,7 +18,7 @@ def run(args):
     from torobo_sim.pvrnn.train import train
 
     card = train(args.data, args.seed, args.out, epochs=args.epochs, schedule=args.schedule,
-                 resume=args.resume, force=args.force, progress=not args.no_progress)
+                 resume=args.resume, force=args.force, progress=not args.no_progress, init=args.init)
     q = card["quality"]
     print(f"{args.out}: F/step {card['final_loss_terms']['loss']:.5f}, recon {card['final_loss_terms']['recon']:.5f}, "
           f"{card['wall_time_s']:.0f} s; free generation: period {q['period']}, counts {q['primitive_counts']}, "

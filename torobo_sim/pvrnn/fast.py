@@ -23,6 +23,13 @@ import numpy as np
 NJ = dict(cache=True, fastmath=False, nogil=True, boundscheck=False)
 
 
+@nb.njit(cache=True, fastmath=False, inline="always")
+def _tanh(x):
+    """tanh(x) = 1 - 2 / (1 + exp(2x)): one exp (~3x cheaper than libm tanh), exact to ~1e-16
+    absolute, saturates correctly (exp overflow -> 1, underflow -> -1)."""
+    return 1.0 - 2.0 / (1.0 + math.exp(2.0 * x))
+
+
 @dataclass
 class FastWeights:
     """A model's frozen weights in the fast path's layout (float64, contiguous)."""
@@ -69,17 +76,18 @@ class Buffers:
         self.po1, self.po2 = f(T_max, 2 * Z1), f(T_max, 2 * Z2)  # [mu_q | sigma_q]
         self.xb = f(T_max, O)
         self.rec, self.kl = f(T_max), f(T_max, 2)
+        self.lsp1, self.lsp2 = f(T_max, Z1), f(T_max, Z2)  # log sigma_p (pre-activation)
         self.work = f(4 * (D1 + D2 + Z1 + Z2 + O) + 16)
 
     def args(self):
         return (self.h1, self.d1, self.h2, self.d2, self.pr1, self.pr2, self.po1, self.po2,
-                self.xb, self.rec, self.kl)
+                self.xb, self.rec, self.kl, self.lsp1, self.lsp2)
 
 
 @nb.njit(**NJ)
 def _forward(W1, W1T, b1, W2, W2T, b2, P1, P1T, p1, P2, P2T, p2, Wo, WoT, bo, tau1, tau2,
              a, eps, x, T, h10, d10, h20, d20, t0, w1, w2,
-             h1, d1, h2, d2, pr1, pr2, po1, po2, xb, rec, kl):
+             h1, d1, h2, d2, pr1, pr2, po1, po2, xb, rec, kl, lsp1, lsp2):
     """Posterior pass over the window's T steps; fills the buffers and returns F."""
     D1 = b1.shape[0]; D2 = b2.shape[0]; Z1 = p1.shape[0] // 2; Z2 = p2.shape[0] // 2; O = bo.shape[0]
     z1 = np.empty(Z1); z2 = np.empty(Z2); u1 = np.empty(D1); u2 = np.empty(D2); y = np.empty(O)
@@ -92,9 +100,9 @@ def _forward(W1, W1T, b1, W2, W2T, b2, P1, P1T, p1, P2, P2T, p2, Wo, WoT, bo, ta
         # priors from the previous d (unit Gaussian at the true t = 0)
         if t == 0 and t0:
             for i in range(Z1):
-                pr1[t, i] = 0.0; pr1[t, Z1 + i] = 1.0
+                pr1[t, i] = 0.0; pr1[t, Z1 + i] = 1.0; lsp1[t, i] = 0.0
             for i in range(Z2):
-                pr2[t, i] = 0.0; pr2[t, Z2 + i] = 1.0
+                pr2[t, i] = 0.0; pr2[t, Z2 + i] = 1.0; lsp2[t, i] = 0.0
         else:
             for i in range(2 * Z1):
                 pr1[t, i] = p1[i]
@@ -109,25 +117,27 @@ def _forward(W1, W1T, b1, W2, W2T, b2, P1, P1T, p1, P2, P2T, p2, Wo, WoT, bo, ta
                 for i in range(2 * Z2):
                     pr2[t, i] += P2T[j, i] * v
             for i in range(Z1):
-                pr1[t, i] = math.tanh(pr1[t, i]); pr1[t, Z1 + i] = math.exp(pr1[t, Z1 + i])
+                lsp1[t, i] = pr1[t, Z1 + i]
+                pr1[t, i] = _tanh(pr1[t, i]); pr1[t, Z1 + i] = math.exp(pr1[t, Z1 + i])
             for i in range(Z2):
-                pr2[t, i] = math.tanh(pr2[t, i]); pr2[t, Z2 + i] = math.exp(pr2[t, Z2 + i])
+                lsp2[t, i] = pr2[t, Z2 + i]
+                pr2[t, i] = _tanh(pr2[t, i]); pr2[t, Z2 + i] = math.exp(pr2[t, Z2 + i])
         # posteriors, z, KL
         k1 = 0.0
         for i in range(Z1):
-            mq = math.tanh(a[t, i]); sq = math.exp(a[t, Z1 + i])
+            mq = _tanh(a[t, i]); sq = math.exp(a[t, Z1 + i])
             po1[t, i] = mq; po1[t, Z1 + i] = sq
             z1[i] = mq + sq * eps[t, i]
             mp = pr1[t, i]; sp = pr1[t, Z1 + i]
-            k1 += math.log(sp) - math.log(sq) + (sq * sq + (mq - mp) ** 2) / (2.0 * sp * sp) - 0.5
+            k1 += lsp1[t, i] - a[t, Z1 + i] + (sq * sq + (mq - mp) ** 2) / (2.0 * sp * sp) - 0.5
         k2 = 0.0
         o2 = 2 * Z1
         for i in range(Z2):
-            mq = math.tanh(a[t, o2 + i]); sq = math.exp(a[t, o2 + Z2 + i])
+            mq = _tanh(a[t, o2 + i]); sq = math.exp(a[t, o2 + Z2 + i])
             po2[t, i] = mq; po2[t, Z2 + i] = sq
             z2[i] = mq + sq * eps[t, Z1 + i]
             mp = pr2[t, i]; sp = pr2[t, Z2 + i]
-            k2 += math.log(sp) - math.log(sq) + (sq * sq + (mq - mp) ** 2) / (2.0 * sp * sp) - 0.5
+            k2 += lsp2[t, i] - a[t, o2 + Z2 + i] + (sq * sq + (mq - mp) ** 2) / (2.0 * sp * sp) - 0.5
         kl[t, 0] = k1; kl[t, 1] = k2
         # leaky-integrator updates from the previous states (both layers in parallel)
         for i in range(D1):
@@ -161,10 +171,10 @@ def _forward(W1, W1T, b1, W2, W2T, b2, P1, P1T, p1, P2, P2T, p2, Wo, WoT, bo, ta
         c1 = 1.0 - 1.0 / tau1; c2 = 1.0 - 1.0 / tau2
         for i in range(D1):
             hv = c1 * hp1[i] + u1[i] / tau1
-            h1[t, i] = hv; d1[t, i] = math.tanh(hv)
+            h1[t, i] = hv; d1[t, i] = _tanh(hv)
         for i in range(D2):
             hv = c2 * hp2[i] + u2[i] / tau2
-            h2[t, i] = hv; d2[t, i] = math.tanh(hv)
+            h2[t, i] = hv; d2[t, i] = _tanh(hv)
         # output and reconstruction error
         for i in range(O):
             y[i] = bo[i]
@@ -174,7 +184,7 @@ def _forward(W1, W1T, b1, W2, W2T, b2, P1, P1T, p1, P2, P2T, p2, Wo, WoT, bo, ta
                 y[i] += WoT[j, i] * v
         r = 0.0
         for i in range(O):
-            xv = math.tanh(y[i]); xb[t, i] = xv
+            xv = _tanh(y[i]); xb[t, i] = xv
             r += (x[t, i] - xv) ** 2
         rec[t] = r
         F += r + w1 * k1 + w2 * k2
@@ -184,7 +194,7 @@ def _forward(W1, W1T, b1, W2, W2T, b2, P1, P1T, p1, P2, P2T, p2, Wo, WoT, bo, ta
 @nb.njit(**NJ)
 def _backward(W1, W1T, b1, W2, W2T, b2, P1, P1T, p1, P2, P2T, p2, Wo, WoT, bo, tau1, tau2,
               a, eps, x, T, h10, d10, h20, d20, t0, w1, w2,
-              h1, d1, h2, d2, pr1, pr2, po1, po2, xb, rec, kl, g):
+              h1, d1, h2, d2, pr1, pr2, po1, po2, xb, rec, kl, lsp1, lsp2, g):
     """Reverse-mode gradient dF/da (T, 2*Z1 + 2*Z2) from the buffers of ``_forward``."""
     D1 = b1.shape[0]; D2 = b2.shape[0]; Z1 = p1.shape[0] // 2; Z2 = p2.shape[0] // 2; O = bo.shape[0]
     gd1 = np.zeros(D1); gd2 = np.zeros(D2)  # dF/dd_t from the future (steps > t)
@@ -286,7 +296,7 @@ def _adam(a, g, m, v, step, lr, T, beta1=0.9, beta2=0.999, eps=1e-8):
 @nb.njit(**NJ)
 def _optimise(W1, W1T, b1, W2, W2T, b2, P1, P1T, p1, P2, P2T, p2, Wo, WoT, bo, tau1, tau2,
               a, eps, x, T, h10, d10, h20, d20, t0, w1, w2,
-              h1, d1, h2, d2, pr1, pr2, po1, po2, xb, rec, kl, g, m, v, iterations, lr):
+              h1, d1, h2, d2, pr1, pr2, po1, po2, xb, rec, kl, lsp1, lsp2, g, m, v, iterations, lr):
     """``iterations`` Adam steps on the window's A (moments reset); returns (F before, F after)
     and leaves the buffers holding the final posterior pass."""
     for t in range(T):
@@ -295,14 +305,14 @@ def _optimise(W1, W1T, b1, W2, W2T, b2, P1, P1T, p1, P2, P2T, p2, Wo, WoT, bo, t
     F0 = 0.0
     for it in range(iterations):
         F = _forward(W1, W1T, b1, W2, W2T, b2, P1, P1T, p1, P2, P2T, p2, Wo, WoT, bo, tau1, tau2,
-                     a, eps, x, T, h10, d10, h20, d20, t0, w1, w2, h1, d1, h2, d2, pr1, pr2, po1, po2, xb, rec, kl)
+                     a, eps, x, T, h10, d10, h20, d20, t0, w1, w2, h1, d1, h2, d2, pr1, pr2, po1, po2, xb, rec, kl, lsp1, lsp2)
         if it == 0:
             F0 = F
         _backward(W1, W1T, b1, W2, W2T, b2, P1, P1T, p1, P2, P2T, p2, Wo, WoT, bo, tau1, tau2,
-                  a, eps, x, T, h10, d10, h20, d20, t0, w1, w2, h1, d1, h2, d2, pr1, pr2, po1, po2, xb, rec, kl, g)
+                  a, eps, x, T, h10, d10, h20, d20, t0, w1, w2, h1, d1, h2, d2, pr1, pr2, po1, po2, xb, rec, kl, lsp1, lsp2, g)
         _adam(a, g, m, v, it + 1, lr, T)
     F1 = _forward(W1, W1T, b1, W2, W2T, b2, P1, P1T, p1, P2, P2T, p2, Wo, WoT, bo, tau1, tau2,
-                  a, eps, x, T, h10, d10, h20, d20, t0, w1, w2, h1, d1, h2, d2, pr1, pr2, po1, po2, xb, rec, kl)
+                  a, eps, x, T, h10, d10, h20, d20, t0, w1, w2, h1, d1, h2, d2, pr1, pr2, po1, po2, xb, rec, kl, lsp1, lsp2)
     if iterations == 0:
         F0 = F1
     return F0, F1

@@ -32,7 +32,7 @@ from torobo_sim.pvrnn.model import State, free_energy, reconstruction_error
 
 # Defaults chosen by measurement (docs/pvrnn.md, "ER defaults").
 DEFAULT_ITERATIONS = 30
-DEFAULT_LR = 0.1
+DEFAULT_LR = 0.03
 A_MU_CLIP = 0.999999
 
 
@@ -76,7 +76,7 @@ def reference_loss_and_grad(model, a, eps, x, state0, t0, w):
     F, _ = reference_window(model, at, torch.as_tensor(eps, dtype=torch.float64),
                             torch.as_tensor(x, dtype=torch.float64), state0, t0, w)
     F.backward()
-    return float(F), at.grad.numpy().copy()
+    return float(F.detach()), at.grad.numpy().copy()
 
 
 class ErrorRegression:
@@ -155,7 +155,7 @@ class ErrorRegression:
         for _ in range(self.iterations):
             opt.zero_grad()
             F, _ = reference_window(self.model, at, et, xt, self.state0, self.t0, ww)
-            F0 = float(F) if F0 is None else F0
+            F0 = float(F.detach()) if F0 is None else F0
             F.backward()
             opt.step()
         with torch.no_grad():

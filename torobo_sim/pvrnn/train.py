@@ -177,7 +177,7 @@ def train_state_path(out: Path) -> Path:
 
 def train(data: str, seed: int, out, epochs: int | None = None, schedule: str = "default",
           resume: bool = False, force: bool = False, save_every_s: float = 60.0, quality_seed: int = 0,
-          progress: bool = True, data_dir=None) -> dict:
+          progress: bool = True, data_dir=None, init=None) -> dict:
     """Train, save the shipped checkpoint ``out`` and its card; returns the card."""
     from tqdm import tqdm
 
@@ -192,11 +192,18 @@ def train(data: str, seed: int, out, epochs: int | None = None, schedule: str = 
         raise UserError(f"--out {out}: must end in .pt")
     if out.exists() and not force:
         raise UserError(f"{out}: exists; pass --force to overwrite")
+    init_model = None
+    if init is not None:  # warm start from a shipped checkpoint (checked before any work)
+        from torobo_sim.pvrnn.checkpoint import load_model
+
+        init_model, _ = load_model(init)
     chunk_len, default_epochs = SCHEDULES[schedule]
     epochs = int(epochs or default_epochs)
     x, mask, info = load_data(data, data_dir)
     dh = data_hash(x, mask)
     tr = Trainer(x, mask, seed, chunk_len)
+    if init_model is not None:
+        tr.model.load_state_dict(init_model.state_dict())
     state_path = train_state_path(out)
     wall_before = 0.0
     if resume:
@@ -231,7 +238,7 @@ def train(data: str, seed: int, out, epochs: int | None = None, schedule: str = 
     quality = evaluate_model(tr.model, seed=quality_seed)
     last = tr.history[-1] if tr.history else {}
     meta = {"data": info["data"], "data_hash": dh, "data_info": info, "seed": int(seed), "epochs": tr.epoch,
-            "schedule": schedule, "chunk_len": tr.L, "w_train": list(W_TRAIN), "lr": LR,
+            "schedule": schedule, "chunk_len": tr.L, "init": str(init) if init else None, "w_train": list(W_TRAIN), "lr": LR,
             "training_state": str(state_path.relative_to(ROOT)) if state_path.is_relative_to(ROOT) else str(state_path)}
     card = {"name": out.stem, "config": tr.model.config.to_dict(), **meta,
             "final_loss_terms": {k: last.get(k) for k in ("loss", "recon", "kl1", "kl2")},
