@@ -93,8 +93,9 @@ def test_interrupted_run_leaves_a_readable_log(tmp_path, sig):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     partial = out.with_name(out.name + ".partial")
     deadline = time.time() + 120
-    while time.time() < deadline and not (partial.exists() and partial.stat().st_size > 20_000):
+    while time.time() < deadline and not partial.exists():
         time.sleep(0.2)
+    time.sleep(5.0)  # some steps into the run
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
@@ -167,3 +168,28 @@ def test_simulator_nan_discards_the_log(tmp_path, monkeypatch):
     with pytest.raises(UserError, match="NaN|diverged|non-finite"):
         run_episode("task1", MODEL, steps=30, out_path=out)
     assert not out.exists() and not out.with_name("nan.mcap.partial").exists()
+
+
+def test_log_opens_in_rerun_mcap_importer_with_numeric_columns(demo_log, tmp_path):
+    import pyarrow as pa
+    from rerun.chunk import RrdReader
+
+    res, _ = demo_log
+    rrd = tmp_path / "run.rrd"
+    rerun_cli = Path(sys.executable).parent / "rerun"
+    r = subprocess.run([str(rerun_cli), "mcap", "convert", str(res.path), "-o", str(rrd)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    rows, struct = 0, None
+    for chunk in RrdReader(rrd).store().stream():
+        if chunk.entity_path == schema.STEP_TOPIC and not chunk.is_static:
+            batch = chunk.to_record_batch()
+            col = next(f for f in batch.schema if f.name.endswith("StepRecord:message"))
+            struct = col.type.value_type
+            rows += chunk.num_rows
+    assert rows == res.steps
+    assert pa.types.is_struct(struct)
+    types = {struct.field(i).name: struct.field(i).type for i in range(struct.num_fields)}
+    for name in ("w", "recon_error", "recon_error_avg", "kl_l1", "kl_l2", "pred_error", "excess_torque"):
+        assert pa.types.is_floating(types[name]), (name, types[name])
+    assert pa.types.is_floating(types["q_obs"].value_type)
