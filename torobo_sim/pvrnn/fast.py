@@ -296,18 +296,25 @@ def _adam(a, g, m, v, step, lr, T, beta1=0.9, beta2=0.999, eps=1e-8):
 @nb.njit(**NJ)
 def _optimise(W1, W1T, b1, W2, W2T, b2, P1, P1T, p1, P2, P2T, p2, Wo, WoT, bo, tau1, tau2,
               a, eps, x, T, h10, d10, h20, d20, t0, w1, w2,
-              h1, d1, h2, d2, pr1, pr2, po1, po2, xb, rec, kl, lsp1, lsp2, g, m, v, iterations, lr):
+              h1, d1, h2, d2, pr1, pr2, po1, po2, xb, rec, kl, lsp1, lsp2, g, m, v, best, iterations, lr):
     """``iterations`` Adam steps on the window's A (moments reset); returns (F before, F after)
-    and leaves the buffers holding the final posterior pass."""
+    and leaves the buffers holding the final posterior pass. Adam is not monotone: if the last
+    iterate is worse than the best one seen, the best A is kept (so F after <= F before)."""
     for t in range(T):
         for k in range(a.shape[1]):
             m[t, k] = 0.0; v[t, k] = 0.0
     F0 = 0.0
+    Fbest = np.inf
     for it in range(iterations):
         F = _forward(W1, W1T, b1, W2, W2T, b2, P1, P1T, p1, P2, P2T, p2, Wo, WoT, bo, tau1, tau2,
                      a, eps, x, T, h10, d10, h20, d20, t0, w1, w2, h1, d1, h2, d2, pr1, pr2, po1, po2, xb, rec, kl, lsp1, lsp2)
         if it == 0:
             F0 = F
+        if F < Fbest:
+            Fbest = F
+            for t in range(T):
+                for k in range(a.shape[1]):
+                    best[t, k] = a[t, k]
         _backward(W1, W1T, b1, W2, W2T, b2, P1, P1T, p1, P2, P2T, p2, Wo, WoT, bo, tau1, tau2,
                   a, eps, x, T, h10, d10, h20, d20, t0, w1, w2, h1, d1, h2, d2, pr1, pr2, po1, po2, xb, rec, kl, lsp1, lsp2, g)
         _adam(a, g, m, v, it + 1, lr, T)
@@ -315,6 +322,12 @@ def _optimise(W1, W1T, b1, W2, W2T, b2, P1, P1T, p1, P2, P2T, p2, Wo, WoT, bo, t
                   a, eps, x, T, h10, d10, h20, d20, t0, w1, w2, h1, d1, h2, d2, pr1, pr2, po1, po2, xb, rec, kl, lsp1, lsp2)
     if iterations == 0:
         F0 = F1
+    elif F1 > Fbest:
+        for t in range(T):
+            for k in range(a.shape[1]):
+                a[t, k] = best[t, k]
+        F1 = _forward(W1, W1T, b1, W2, W2T, b2, P1, P1T, p1, P2, P2T, p2, Wo, WoT, bo, tau1, tau2,
+                      a, eps, x, T, h10, d10, h20, d20, t0, w1, w2, h1, d1, h2, d2, pr1, pr2, po1, po2, xb, rec, kl, lsp1, lsp2)
     return F0, F1
 
 
@@ -327,6 +340,7 @@ class FastWindow:
         self.T_max = T_max
         n_a = 2 * (self.fw.Z1 + self.fw.Z2)
         self.g = np.zeros((T_max, n_a)); self.m = np.zeros((T_max, n_a)); self.v = np.zeros((T_max, n_a))
+        self.best = np.zeros((T_max, n_a))
 
     def _common(self, a, eps, x, state0, t0, w):
         T = len(x)
@@ -346,4 +360,4 @@ class FastWindow:
     def optimise(self, a, eps, x, state0, t0, w, iterations: int, lr: float):
         """In place on ``a``; returns (F before, F after); buffers hold the final pass."""
         c = self._common(a, eps, x, state0, t0, w)
-        return _optimise(*self.fw.args(), *c, *self.buf.args(), self.g, self.m, self.v, int(iterations), float(lr))
+        return _optimise(*self.fw.args(), *c, *self.buf.args(), self.g, self.m, self.v, self.best, int(iterations), float(lr))

@@ -11,7 +11,8 @@
    once from the seeded generator and kept while the step is in the window (so F is a
    deterministic function of A within a step);
 4. weights frozen; only the window's A are optimised by Adam, moments reset each step, on the
-   window's free energy F (model.free_energy) with meta-prior ``w`` on both layers;
+   window's free energy F (model.free_energy) with meta-prior ``w`` on both layers; Adam is
+   not monotone, so if the last iterate is worse than the best one seen, the best is kept;
 5. after the iterations the prior runs past the window with z = the prior mean; its first
    output is the prediction (the next motor target), ``n_predict`` outputs if asked.
 
@@ -151,16 +152,20 @@ class ErrorRegression:
         at = torch.tensor(a, requires_grad=True)
         et, xt = torch.as_tensor(eps), torch.as_tensor(x)
         opt = torch.optim.Adam([at], lr=self.lr)
-        F0 = None
+        F0, Fbest, best = None, np.inf, None
         for _ in range(self.iterations):
             opt.zero_grad()
             F, _ = reference_window(self.model, at, et, xt, self.state0, self.t0, ww)
             F0 = float(F.detach()) if F0 is None else F0
+            if float(F.detach()) < Fbest:
+                Fbest, best = float(F.detach()), at.detach().clone()
             F.backward()
             opt.step()
         with torch.no_grad():
             F, out = reference_window(self.model, at, et, xt, self.state0, self.t0, ww)
-            # the states h are not returned by forward; recompute them by a step-by-step pass
+            if best is not None and float(F) > Fbest:  # keep the best iterate (as the fast path)
+                at.copy_(best)
+                F, out = reference_window(self.model, at, et, xt, self.state0, self.t0, ww)
         a[:] = at.detach().numpy()
         F1 = float(F)
         rec = reconstruction_error(xt, out["x_bar"][0]).numpy()

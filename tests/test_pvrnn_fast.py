@@ -1,0 +1,118 @@
+"""The numba fast path against the autograd reference; ER behaviour."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from torobo_sim.motion import primitives as P
+from torobo_sim.paths import MODELS_DIR
+from torobo_sim.pvrnn.checkpoint import load_model
+from torobo_sim.pvrnn.fast import FastWindow
+from torobo_sim.pvrnn.inference import ErrorRegression, reference_loss_and_grad
+from torobo_sim.pvrnn.model import PVRNN, init_weights
+
+torch.set_num_threads(1)
+SHIPPED = MODELS_DIR / "pfsm_seed0.pt"
+
+
+def _window(seed, T=40, scale=0.5):
+    rng = np.random.default_rng(seed)
+    a = rng.normal(0, scale, (T, 12))
+    eps = rng.normal(size=(T, 6))
+    x = rng.uniform(-0.8, 0.8, (T, 4))
+    st = [rng.normal(0, 0.5, 60), np.tanh(rng.normal(0, 0.5, 60)), rng.normal(0, 0.5, 30), np.tanh(rng.normal(0, 0.5, 30))]
+    return a, eps, x, st
+
+
+def _check(model, seed):
+    m = model.double()
+    fast = FastWindow(m, 40)
+    a, eps, x, st = _window(seed)
+    for t0 in (True, False):
+        for w in ((1.0, 1.0), (0.01, 0.3)):
+            F1, g1 = fast.loss_and_grad(a, eps, x, st, t0, w)
+            F2, g2 = reference_loss_and_grad(m, a, eps, x, st, t0, w)
+            assert F1 == pytest.approx(F2, rel=1e-10, abs=1e-10)
+            np.testing.assert_allclose(g1, g2, rtol=1e-8, atol=1e-10)
+            assert np.abs(g2).max() > 1e-3  # the check is not vacuous
+
+
+def test_fast_matches_reference_random_weights():
+    _check(init_weights(PVRNN(), 7), 0)
+    # larger weights: saturating tanh, large KL
+    m = init_weights(PVRNN(), 8)
+    with torch.no_grad():
+        for p in m.parameters():
+            p.mul_(3.0)
+    _check(m, 1)
+
+
+def test_fast_matches_reference_shipped_model():
+    model, _ = load_model(SHIPPED)
+    _check(model, 2)
+
+
+def test_fast_gradient_is_a_gradient():
+    """Finite differences of the fast loss agree with the fast gradient (independent of torch)."""
+    m = init_weights(PVRNN(), 3).double()
+    fast = FastWindow(m, 40)
+    a, eps, x, st = _window(4, T=15)
+    _, g = fast.loss_and_grad(a, eps, x, st, True, (0.5, 0.5))
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        i, j = rng.integers(15), rng.integers(12)
+        ap, am = a.copy(), a.copy()
+        ap[i, j] += 1e-6; am[i, j] -= 1e-6
+        fd = (fast.loss(ap, eps, x, st, True, (0.5, 0.5)) - fast.loss(am, eps, x, st, True, (0.5, 0.5))) / 2e-6
+        assert fd == pytest.approx(g[i, j], rel=1e-4, abs=1e-6)
+
+
+def test_er_backends_agree_for_a_few_steps():
+    model, _ = load_model(SHIPPED)
+    x = P.render_cycles(["A", "B", "C"])
+    e1 = ErrorRegression(model, window=15, iterations=4, backend="fast")
+    e2 = ErrorRegression(model, window=15, iterations=4, backend="reference")
+    for t in range(20):  # grows to 15, then slides
+        r1, r2 = e1.step(x[t], 1.0), e2.step(x[t], 1.0)
+    assert r1.free_energy_after == pytest.approx(r2.free_energy_after, rel=1e-5)
+    np.testing.assert_allclose(r1.prediction, r2.prediction, atol=1e-5)
+    np.testing.assert_allclose(r1.d_l1, r2.d_l1, atol=1e-5)
+
+
+def test_er_lowers_window_free_energy_and_result_shapes():
+    model, _ = load_model(SHIPPED)
+    x = P.render_cycles(["A", "A", "B", "B", "C", "C", "D"])
+    er = ErrorRegression(model, window=100, iterations=10, n_predict=3, seed=0)
+    for t in range(120):
+        r = er.step(x[t], 0.01 if t > 60 else 1.0)
+        assert r.free_energy_after < r.free_energy_before + 1e-12
+    assert r.recon_window.shape == (100, 4) and r.prediction.shape == (3, 4)
+    assert r.kl.shape == (2,) and r.kl_window.shape == (2,) and r.d_l1.shape == (60,) and r.d_l2.shape == (30,)
+    assert r.recon_error == pytest.approx(float(((x[119] - r.recon_window[-1]) ** 2).sum()))
+    assert r.recon_error_avg == pytest.approx(float(((x[20:120] - r.recon_window) ** 2).sum(1).mean()))
+
+
+def test_lower_w_fits_perturbation_better_with_more_kl():
+    """A human imposes primitive C after A cycles (A -> C is forbidden by the PFSM)."""
+    model, _ = load_model(SHIPPED)
+    x = P.render_cycles(["A"] * 5 + ["C"] * 2)
+    out = {}
+    for w in (1.0, 0.01):
+        er = ErrorRegression(model, iterations=20, seed=0)
+        res = [er.step(x[t], w) for t in range(len(x))]
+        out[w] = (np.mean([r.recon_error for r in res[100:]]), np.mean([r.kl.sum() for r in res[100:]]))
+    assert out[0.01][0] < out[1.0][0]
+    assert out[0.01][1] > out[1.0][1]
+
+
+def test_er_rejects_bad_input():
+    from torobo_sim.errors import UserError
+
+    model, _ = load_model(SHIPPED)
+    with pytest.raises(UserError):
+        ErrorRegression(model, backend="gpu")
+    er = ErrorRegression(model)
+    with pytest.raises(UserError):
+        er.step(np.array([0.0, np.nan, 0.0, 0.0]), 1.0)

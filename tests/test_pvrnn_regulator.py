@@ -1,0 +1,60 @@
+"""Meta-prior regulator: empirical transition rates vs the sigmoid formulas, hysteresis."""
+
+import numpy as np
+import pytest
+
+from torobo_sim.errors import UserError
+from torobo_sim.pvrnn.regulator import TASK3, TASK12, MetaPriorRegulator, p_high_to_low, p_low_to_high, sigmoid
+
+
+def _rate(params, start_high, e_r, n=20000, seed=0):
+    reg = MetaPriorRegulator(params, seed=seed)
+    flips = 0
+    for _ in range(n):
+        reg.high = start_high
+        reg.update(e_r)
+        flips += reg.high != start_high
+    return flips / n
+
+
+@pytest.mark.parametrize("params", [TASK12, TASK3])
+def test_empirical_rates_match_sigmoids(params):
+    for e_r in (params.thr_low - params.temp, params.thr_low, params.thr_high, params.thr_high + params.temp, 0.02):
+        up = _rate(params, False, e_r)
+        down = _rate(params, True, e_r)
+        p_up = sigmoid((params.thr_low - e_r) / params.temp)
+        p_down = sigmoid((params.thr_high - e_r) * -1 / params.temp)
+        assert p_up == pytest.approx(p_low_to_high(e_r, params)) and p_down == pytest.approx(p_high_to_low(e_r, params))
+        sd = 4.5 * np.sqrt(0.25 / 20000)
+        assert abs(up - p_up) < sd and abs(down - p_down) < sd
+
+
+def test_hysteresis():
+    """Between the thresholds the current regime persists (both switch probabilities small)."""
+    p = TASK12
+    e_mid = 0.02
+    assert p_low_to_high(e_mid, p) < 0.03 and p_high_to_low(e_mid, p) < 0.03
+    for start in ("high", "low"):
+        reg = MetaPriorRegulator(type(p)(**{**p.__dict__, "w_initial": start}), seed=1)
+        ws = [reg.update(e_mid) for _ in range(20)]
+        assert ws.count(ws[0]) >= 18 and ws[0] == (p.w_high if start == "high" else p.w_low)
+    # high error drives to low w, then low error back to high w
+    reg = MetaPriorRegulator(p, seed=2)
+    assert reg.w == p.w_high
+    for _ in range(10):
+        reg.update(0.2)
+    assert reg.w == p.w_low
+    for _ in range(10):
+        reg.update(0.0)
+    assert reg.w == p.w_high
+
+
+def test_seeded_and_policies():
+    a = [MetaPriorRegulator(TASK12, seed=5).update(0.04) for _ in range(1)]
+    r1, r2 = MetaPriorRegulator(TASK12, seed=5), MetaPriorRegulator(TASK12, seed=5)
+    e = np.random.default_rng(0).uniform(0, 0.08, 300)
+    assert [r1.update(v) for v in e] == [r2.update(v) for v in e] and a
+    hi, lo = MetaPriorRegulator(TASK12, "fixed-high"), MetaPriorRegulator(TASK12, "fixed-low")
+    assert {hi.update(v) for v in e} == {1.0} and {lo.update(v) for v in e} == {0.01}
+    with pytest.raises(UserError, match="policy"):
+        MetaPriorRegulator(TASK12, "sometimes")
