@@ -1,0 +1,154 @@
+"""``torobo-sim bench pvrnn``: ER iteration cost (eager vs fast), ER step, 4 models, training epochs.
+
+All on one thread (torch.set_num_threads(1)), medians over repeats, measured side by side in
+one run. Figures:
+
+- ``eager_stepwise_ms``: one ER iteration (forward + backward w.r.t. A) over a 100-step window
+  with plain eager PyTorch, step by step through the named equation functions (the naive loop);
+- ``eager_reference_ms``: the same with ``PVRNN.forward`` (the reference: posterior/prior/KL/
+  output vectorised over time, one fused matmul per step);
+- ``fast_ms``: one iteration of the numba path (forward + backward + Adam), inside the ER loop;
+- ``er_step_ms``: one ``ErrorRegression.step`` at the default iterations, window full;
+- ``four_models_step_ms``: one step of 4 models (sequential, one core) and the steps/s it allows;
+- ``train_epoch_s``: one training epoch on 10 x 4,000 steps, default scheme and full BPTT, and
+  what the paper's 50,000 epochs would cost at each rate.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import torch
+
+
+def _median_time(fn, repeats: int, warmup: int = 1) -> float:
+    for _ in range(warmup):
+        fn()
+    ts = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t)
+    return float(np.median(ts))
+
+
+def _model():
+    from torobo_sim.paths import MODELS_DIR
+    from torobo_sim.pvrnn.checkpoint import load_model
+    from torobo_sim.pvrnn.model import PVRNN, init_weights
+
+    p = MODELS_DIR / "pfsm_seed0.pt"
+    if p.is_file():
+        return load_model(p)[0], p.name
+    return init_weights(PVRNN(), 0).eval(), "random weights"
+
+
+def _stepwise_loss(model, a, eps, x, state0):
+    """Naive eager ER loss: one call per equation per step (what plain PyTorch code does)."""
+    from torobo_sim.pvrnn import model as M
+    from torobo_sim.pvrnn.inference import split_a
+
+    mus, sgs = split_a(a, model.config.z_sizes)
+    st = M.State([torch.as_tensor(state0[0])[None], torch.as_tensor(state0[2])[None]],
+                 [torch.as_tensor(state0[1])[None], torch.as_tensor(state0[3])[None]])
+    Z1 = model.config.z_sizes[0]
+    e = [eps[:, :Z1], eps[:, Z1:]]
+    F = 0.0
+    for t in range(a.shape[0]):
+        pri = model.priors(st)
+        z, kl = [], 0.0
+        for l in range(2):
+            mq, sq = M.posterior(mus[l][t:t + 1], sgs[l][t:t + 1])
+            z.append(M.sample_z(mq, sq, e[l][t:t + 1]))
+            kl = kl + M.kl_diag_gaussians(mq, sq, *pri[l]).sum()
+        st = model.step(st, z)
+        F = F + M.reconstruction_error(x[t:t + 1], M.output(st.d[0], model.w_out)).sum() + kl
+    return F
+
+
+def run(quick: bool = False) -> dict:
+    from torobo_sim.motion.primitives import generate_pfsm_dataset, render_cycles, sample_pfsm
+    from torobo_sim.pvrnn.fast import FastWindow
+    from torobo_sim.pvrnn.inference import DEFAULT_ITERATIONS, ErrorRegression, reference_window
+    from torobo_sim.pvrnn.train import Trainer
+
+    torch.set_num_threads(1)
+    rep = 3 if quick else 11
+    model, model_name = _model()
+    m64 = model.double()
+    rng = np.random.default_rng(0)
+    T = 100
+    a = rng.normal(0, 0.3, (T, 12)); eps = rng.normal(size=(T, 6))
+    x = render_cycles(sample_pfsm(5, rng))[:T]
+    st = [np.zeros(60), np.zeros(60), np.zeros(30), np.zeros(30)]
+    xt, et = torch.as_tensor(x), torch.as_tensor(eps)
+
+    def eager_ref():
+        at = torch.tensor(a, requires_grad=True)
+        F, _ = reference_window(m64, at, et, xt, st, False, (1.0, 1.0))
+        F.backward()
+
+    def eager_step():
+        at = torch.tensor(a, requires_grad=True)
+        _stepwise_loss(m64, at, et, xt, st).backward()
+
+    fast = FastWindow(m64, T)
+    n_it = 50
+    aa = a.copy()
+
+    def fast_iters():
+        aa[:] = a
+        fast.optimise(aa, eps, x, st, False, (1.0, 1.0), n_it, 0.03)
+
+    res = {"model": model_name, "window": T}
+    res["eager_stepwise_ms"] = 1e3 * _median_time(eager_step, max(3, rep // 3))
+    res["eager_reference_ms"] = 1e3 * _median_time(eager_ref, rep)
+    res["fast_ms"] = 1e3 * _median_time(fast_iters, rep) / n_it
+    res["ratio_stepwise_over_fast"] = res["eager_stepwise_ms"] / res["fast_ms"]
+    res["ratio_reference_over_fast"] = res["eager_reference_ms"] / res["fast_ms"]
+
+    # ER steps at the default iterations, window full, on PFSM observations
+    obs = render_cycles(sample_pfsm(12, np.random.default_rng(1)))
+    ers = [ErrorRegression(model, seed=k) for k in range(4)]
+    for t in range(T):
+        for er in ers:
+            er.step(obs[t], 1.0)
+    t_idx = [T]
+
+    def er_step():
+        ers[0].step(obs[t_idx[0] % len(obs)], 1.0); t_idx[0] += 1
+
+    def four_steps():
+        for er in ers:
+            er.step(obs[t_idx[0] % len(obs)], 1.0)
+        t_idx[0] += 1
+
+    res["er_iterations"] = DEFAULT_ITERATIONS
+    res["er_step_ms"] = 1e3 * _median_time(er_step, 10 if quick else 40)
+    res["four_models_step_ms"] = 1e3 * _median_time(four_steps, 5 if quick else 20)
+    res["four_models_steps_per_s"] = 1e3 / res["four_models_step_ms"]
+
+    # training epochs on 10 x 4,000 steps
+    xd, _ = generate_pfsm_dataset()
+    mask = np.ones(xd.shape[:2], np.float32)
+    tr = Trainer(xd, mask, seed=0, chunk_len=100)
+    res["train_epoch_default_s"] = _median_time(tr.train_epoch, 3 if quick else 7)
+    full = Trainer(xd, mask, seed=0, chunk_len=None)
+    res["train_epoch_full_bptt_s"] = _median_time(full.train_epoch, 1 if quick else 3, warmup=0 if quick else 1)
+    res["paper_50k_epochs_full_bptt_h"] = res["train_epoch_full_bptt_s"] * 50_000 / 3600
+    res["default_5k_epochs_min"] = res["train_epoch_default_s"] * 5000 / 60
+
+    print(f"model: {model_name}; window {T}; one thread; medians")
+    print(f"{'ER iteration (fwd+bwd wrt A)':34s} {'ms':>9s} {'x fast':>8s}")
+    print(f"{'  eager, step by step':34s} {res['eager_stepwise_ms']:9.3f} {res['ratio_stepwise_over_fast']:8.1f}")
+    print(f"{'  eager reference (model.py)':34s} {res['eager_reference_ms']:9.3f} {res['ratio_reference_over_fast']:8.1f}")
+    print(f"{'  fast (numba, incl. Adam)':34s} {res['fast_ms']:9.3f} {1.0:8.1f}")
+    print(f"ER step at {DEFAULT_ITERATIONS} iterations: {res['er_step_ms']:.2f} ms")
+    print(f"4 models, one step each (sequential): {res['four_models_step_ms']:.2f} ms "
+          f"({res['four_models_steps_per_s']:.1f} steps/s)")
+    print(f"training epoch, 10 x 4,000: default (TBPTT chunks of 100) {res['train_epoch_default_s']:.3f} s, "
+          f"full BPTT {res['train_epoch_full_bptt_s']:.2f} s")
+    print(f"  paper budget 50,000 epochs full BPTT: {res['paper_50k_epochs_full_bptt_h']:.1f} h; "
+          f"default 5,000 epochs: {res['default_5k_epochs_min']:.1f} min")
+    return res
