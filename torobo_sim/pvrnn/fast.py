@@ -30,6 +30,23 @@ def _tanh(x):
     return 1.0 - 2.0 / (1.0 + math.exp(2.0 * x))
 
 
+@nb.njit(cache=True, fastmath=False, inline="always")
+def _acc_vec_mat(v, M, out, n_in, n_out):
+    """out[:n_out] += v[:n_in] @ M[:n_in, :n_out], four rows of M per pass (fewer loads and
+    stores of ``out``; the inner loop over the output index vectorises without fastmath)."""
+    j = 0
+    while j + 4 <= n_in:
+        v0 = v[j]; v1 = v[j + 1]; v2 = v[j + 2]; v3 = v[j + 3]
+        for i in range(n_out):
+            out[i] += M[j, i] * v0 + M[j + 1, i] * v1 + M[j + 2, i] * v2 + M[j + 3, i] * v3
+        j += 4
+    while j < n_in:
+        v0 = v[j]
+        for i in range(n_out):
+            out[i] += M[j, i] * v0
+        j += 1
+
+
 @dataclass
 class FastWeights:
     """A model's frozen weights in the fast path's layout (float64, contiguous)."""
@@ -91,6 +108,7 @@ def _forward(W1, W1T, b1, W2, W2T, b2, P1, P1T, p1, P2, P2T, p2, Wo, WoT, bo, ta
     """Posterior pass over the window's T steps; fills the buffers and returns F."""
     D1 = b1.shape[0]; D2 = b2.shape[0]; Z1 = p1.shape[0] // 2; Z2 = p2.shape[0] // 2; O = bo.shape[0]
     z1 = np.empty(Z1); z2 = np.empty(Z2); u1 = np.empty(D1); u2 = np.empty(D2); y = np.empty(O)
+    in1 = np.empty(D1 + Z1 + D2); in2 = np.empty(D2 + Z2 + D1)
     F = 0.0
     for t in range(T):
         if t == 0:
@@ -106,16 +124,10 @@ def _forward(W1, W1T, b1, W2, W2T, b2, P1, P1T, p1, P2, P2T, p2, Wo, WoT, bo, ta
         else:
             for i in range(2 * Z1):
                 pr1[t, i] = p1[i]
-            for j in range(D1):
-                v = dp1[j]
-                for i in range(2 * Z1):
-                    pr1[t, i] += P1T[j, i] * v
+            _acc_vec_mat(dp1, P1T, pr1[t], D1, 2 * Z1)
             for i in range(2 * Z2):
                 pr2[t, i] = p2[i]
-            for j in range(D2):
-                v = dp2[j]
-                for i in range(2 * Z2):
-                    pr2[t, i] += P2T[j, i] * v
+            _acc_vec_mat(dp2, P2T, pr2[t], D2, 2 * Z2)
             for i in range(Z1):
                 lsp1[t, i] = pr1[t, Z1 + i]
                 pr1[t, i] = _tanh(pr1[t, i]); pr1[t, Z1 + i] = math.exp(pr1[t, Z1 + i])
@@ -139,35 +151,22 @@ def _forward(W1, W1T, b1, W2, W2T, b2, P1, P1T, p1, P2, P2T, p2, Wo, WoT, bo, ta
             mp = pr2[t, i]; sp = pr2[t, Z2 + i]
             k2 += lsp2[t, i] - a[t, o2 + Z2 + i] + (sq * sq + (mq - mp) ** 2) / (2.0 * sp * sp) - 0.5
         kl[t, 0] = k1; kl[t, 1] = k2
-        # leaky-integrator updates from the previous states (both layers in parallel)
+        # leaky-integrator updates from the previous states (both layers in parallel):
+        # u1 = b1 + [d1_{t-1} | z1 | d2_{t-1}] @ W1^T,  u2 = b2 + [d2_{t-1} | z2 | d1_{t-1}] @ W2^T
+        for j in range(D1):
+            in1[j] = dp1[j]; in2[D2 + Z2 + j] = dp1[j]
+        for j in range(D2):
+            in1[D1 + Z1 + j] = dp2[j]; in2[j] = dp2[j]
+        for j in range(Z1):
+            in1[D1 + j] = z1[j]
+        for j in range(Z2):
+            in2[D2 + j] = z2[j]
         for i in range(D1):
             u1[i] = b1[i]
-        for j in range(D1):
-            v = dp1[j]
-            for i in range(D1):
-                u1[i] += W1T[j, i] * v
-        for j in range(Z1):
-            v = z1[j]
-            for i in range(D1):
-                u1[i] += W1T[D1 + j, i] * v
-        for j in range(D2):
-            v = dp2[j]
-            for i in range(D1):
-                u1[i] += W1T[D1 + Z1 + j, i] * v
         for i in range(D2):
             u2[i] = b2[i]
-        for j in range(D2):
-            v = dp2[j]
-            for i in range(D2):
-                u2[i] += W2T[j, i] * v
-        for j in range(Z2):
-            v = z2[j]
-            for i in range(D2):
-                u2[i] += W2T[D2 + j, i] * v
-        for j in range(D1):
-            v = dp1[j]
-            for i in range(D2):
-                u2[i] += W2T[D2 + Z2 + j, i] * v
+        _acc_vec_mat(in1, W1T, u1, D1 + Z1 + D2, D1)
+        _acc_vec_mat(in2, W2T, u2, D2 + Z2 + D1, D2)
         c1 = 1.0 - 1.0 / tau1; c2 = 1.0 - 1.0 / tau2
         for i in range(D1):
             hv = c1 * hp1[i] + u1[i] / tau1
@@ -178,10 +177,7 @@ def _forward(W1, W1T, b1, W2, W2T, b2, P1, P1T, p1, P2, P2T, p2, Wo, WoT, bo, ta
         # output and reconstruction error
         for i in range(O):
             y[i] = bo[i]
-        for j in range(D1):
-            v = d1[t, j]
-            for i in range(O):
-                y[i] += WoT[j, i] * v
+        _acc_vec_mat(d1[t], WoT, y, D1, O)
         r = 0.0
         for i in range(O):
             xv = _tanh(y[i]); xb[t, i] = xv
@@ -202,16 +198,14 @@ def _backward(W1, W1T, b1, W2, W2T, b2, P1, P1T, p1, P2, P2T, p2, Wo, WoT, bo, t
     nd1 = np.zeros(D1); nd2 = np.zeros(D2)  # dF/dd_{t-1} being accumulated at step t
     gu1 = np.empty(D1); gu2 = np.empty(D2); gy = np.empty(O)
     gz1 = np.empty(Z1); gz2 = np.empty(Z2); gp1 = np.empty(2 * Z1); gp2 = np.empty(2 * Z2)
+    gin1 = np.empty(D1 + Z1 + D2); gin2 = np.empty(D2 + Z2 + D1)
     c1 = 1.0 - 1.0 / tau1; c2 = 1.0 - 1.0 / tau2
     for t in range(T - 1, -1, -1):
         # output: dF/dy = -2 (x - xb) (1 - xb^2); into d1_t
         for i in range(O):
             xv = xb[t, i]
             gy[i] = -2.0 * (x[t, i] - xv) * (1.0 - xv * xv)
-        for i in range(O):
-            v = gy[i]
-            for j in range(D1):
-                gd1[j] += Wo[i, j] * v
+        _acc_vec_mat(gy, Wo, gd1, O, D1)
         # through tanh and the leak: dF/dh_t, then the drive u_t = tau * ... / tau
         for i in range(D1):
             dv = d1[t, i]
@@ -221,31 +215,21 @@ def _backward(W1, W1T, b1, W2, W2T, b2, P1, P1T, p1, P2, P2T, p2, Wo, WoT, bo, t
             dv = d2[t, i]
             gh2[i] = gd2[i] * (1.0 - dv * dv) + c2 * gh2[i]
             gu2[i] = gh2[i] / tau2
-        # drive inputs: d1_{t-1}, z1, d2_{t-1} (layer 1); d2_{t-1}, z2, d1_{t-1} (layer 2)
+        # drive inputs: [d1_{t-1} | z1 | d2_{t-1}] (layer 1); [d2_{t-1} | z2 | d1_{t-1}] (layer 2)
+        for j in range(D1 + Z1 + D2):
+            gin1[j] = 0.0
+        for j in range(D2 + Z2 + D1):
+            gin2[j] = 0.0
+        _acc_vec_mat(gu1, W1, gin1, D1, D1 + Z1 + D2)
+        _acc_vec_mat(gu2, W2, gin2, D2, D2 + Z2 + D1)
         for j in range(D1):
-            nd1[j] = 0.0
+            nd1[j] = gin1[j] + gin2[D2 + Z2 + j]
         for j in range(D2):
-            nd2[j] = 0.0
+            nd2[j] = gin1[D1 + Z1 + j] + gin2[j]
         for j in range(Z1):
-            gz1[j] = 0.0
+            gz1[j] = gin1[D1 + j]
         for j in range(Z2):
-            gz2[j] = 0.0
-        for i in range(D1):
-            v = gu1[i]
-            for j in range(D1):
-                nd1[j] += W1[i, j] * v
-            for j in range(Z1):
-                gz1[j] += W1[i, D1 + j] * v
-            for j in range(D2):
-                nd2[j] += W1[i, D1 + Z1 + j] * v
-        for i in range(D2):
-            v = gu2[i]
-            for j in range(D2):
-                nd2[j] += W2[i, j] * v
-            for j in range(Z2):
-                gz2[j] += W2[i, D2 + j] * v
-            for j in range(D1):
-                nd1[j] += W2[i, D2 + Z2 + j] * v
+            gz2[j] = gin2[D2 + j]
         # z = mu_q + sigma_q eps; KL(q || p) weighted by w; into A and into the prior
         o2 = 2 * Z1
         for i in range(Z1):
@@ -267,14 +251,8 @@ def _backward(W1, W1T, b1, W2, W2T, b2, P1, P1T, p1, P2, P2T, p2, Wo, WoT, bo, t
             gp2[i] = -w2 * dm * isp2 * (1.0 - mp * mp)
             gp2[Z2 + i] = w2 * (1.0 / sp - (sq * sq + dm * dm) * isp2 / sp) * sp
         if not (t == 0 and t0):
-            for i in range(2 * Z1):
-                v = gp1[i]
-                for j in range(D1):
-                    nd1[j] += P1[i, j] * v
-            for i in range(2 * Z2):
-                v = gp2[i]
-                for j in range(D2):
-                    nd2[j] += P2[i, j] * v
+            _acc_vec_mat(gp1, P1, nd1, 2 * Z1, D1)
+            _acc_vec_mat(gp2, P2, nd2, 2 * Z2, D2)
         for j in range(D1):
             gd1[j] = nd1[j]
         for j in range(D2):
