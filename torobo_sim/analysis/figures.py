@@ -31,7 +31,7 @@ def _shade(ax, high: np.ndarray, free: np.ndarray | None = None) -> None:
     ax.fill_between(x[:-1], 0, 1, where=high, step="post", color=HIGH_COLOUR, alpha=0.18, lw=0, transform=trans)
     ax.fill_between(x[:-1], 0, 1, where=~high, step="post", color=LOW_COLOUR, alpha=0.25, lw=0, transform=trans)
     if free is not None and free.any():
-        ax.fill_between(x[:-1], 0, 0.06, where=free, step="post", color="0.4", alpha=0.6, lw=0, transform=trans)
+        ax.fill_between(x[:-1], 0.95, 1.0, where=free, step="post", color="0.4", alpha=0.6, lw=0, transform=trans)
 
 
 def timeseries_figure(run, path: Path) -> Path:
@@ -63,9 +63,10 @@ def timeseries_figure(run, path: Path) -> Path:
     handles = [Patch(color=HIGH_COLOUR, alpha=0.4, label=f"high w (w = {run.w_high:g})"),
                Patch(color=LOW_COLOUR, alpha=0.5, label=f"low w (w = {run.w_low:g})")]
     if free.any():
-        handles.append(Patch(color="0.4", alpha=0.6, label="free generation (no human)"))
-    axes[0].legend(handles=handles, loc="upper right", fontsize=8, ncol=len(handles))
-    fig.suptitle(f"{run.task}: model {run.model}, policy {run.policy} ({run.path.name})")
+        handles.append(Patch(color="0.4", alpha=0.6, label="free generation (no human; bar at top)"))
+    axes[0].legend(handles=handles, loc="lower center", bbox_to_anchor=(0.5, 1.0), fontsize=8, ncol=len(handles),
+                   frameon=False)
+    fig.suptitle(f"{run.task}: model {run.model}, policy {run.policy} ({run.path.name})", y=0.98)
     return _save(fig, path)
 
 

@@ -1,0 +1,74 @@
+"""The excess-torque regression: metrics of one short deterministic closed-loop run, taken
+from its log, and their comparison with analysis/baseline.json under stated tolerances.
+
+Reads logs only; running the closed loop is the job of ``torobo-sim baseline`` and the test.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from torobo_sim.analysis import samples
+from torobo_sim.analysis.inputs import Run
+
+# The run: the first 400 steps of Task 1 (100 free, 200 with primitive A imposed, 100 free)
+# with the shipped model, adaptive regulation, seed 0.
+RUN_SPEC = {"task": "task1", "model": "pfsm_seed0.pt", "policy": "adaptive", "seed": 0, "steps": 400}
+
+# |value - baseline| <= abs + rel * |baseline| passes. Chosen so that run-to-run numerical
+# noise across machines passes while doubling the human's stiffness or halving the
+# controller's gains fails (``torobo-sim baseline`` checks both before it writes).
+TOLERANCES = {
+    "excess_torque_high": {"rel": 0.10, "abs": 0.0},
+    "excess_torque_low": {"rel": 0.10, "abs": 0.0},
+    "excess_torque_diff": {"rel": 0.25, "abs": 0.05},
+    "excess_torque_interaction": {"rel": 0.08, "abs": 0.0},
+    "switches": {"rel": 0.0, "abs": 2},
+    "recon_error_high": {"rel": 0.25, "abs": 0.0},
+    "recon_error_low": {"rel": 0.25, "abs": 0.0},
+}
+PLANTED = {"human.stiffness x2": ("human.stiffness", 2.0), "controller.gain_scale 0.5": ("controller.gain_scale", 0.5)}
+
+
+def _mean(x: np.ndarray) -> float | None:
+    x = x[np.isfinite(x)]
+    return float(x.mean()) if x.size else None
+
+
+def regression_metrics(run: Run) -> dict:
+    """From one log: excess torque per regime (summary samples of method.md section 7), the
+    high-minus-low difference, excess torque over all interaction steps, the number of
+    meta-prior switches, and the reconstruction error per regime."""
+    s = run.log.steps
+    keep = samples.summary_mask(run.task, s["phase"], s["w"])
+    high = samples.high_w(s["w"], run.w_high)
+    tq, rec = np.asarray(s["excess_torque"], float), np.asarray(s["recon_error"], float)
+    hi, lo = _mean(tq[keep & high]), _mean(tq[keep & ~high])
+    return {
+        "excess_torque_high": hi,
+        "excess_torque_low": lo,
+        "excess_torque_diff": None if hi is None or lo is None else hi - lo,
+        "excess_torque_interaction": _mean(tq[np.asarray(s["phase"]) == "interaction"]),
+        "switches": int(len(samples.transition_steps(s["w"]))),
+        "recon_error_high": _mean(rec[keep & high]),
+        "recon_error_low": _mean(rec[keep & ~high]),
+        "n_high": int((keep & high).sum()),
+        "n_low": int((keep & ~high).sum()),
+    }
+
+
+def compare(metrics: dict, baseline: dict, tolerances: dict = TOLERANCES) -> list[str]:
+    """Lines naming each metric that drifted beyond tolerance (empty list: within)."""
+    failures = []
+    for name, tol in tolerances.items():
+        b, v = baseline.get(name), metrics.get(name)
+        if b is None or v is None:
+            if (b is None) != (v is None):
+                failures.append(f"{name}: {v} (baseline {b}): a regime present in one run only")
+            continue
+        allowed = tol["abs"] + tol["rel"] * abs(b)
+        if not math.isfinite(v) or abs(v - b) > allowed:
+            failures.append(f"{name}: {v:.6g} vs baseline {b:.6g} (|diff| {abs(v - b):.3g} > allowed {allowed:.3g})")
+    return failures
