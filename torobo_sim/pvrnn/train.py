@@ -236,6 +236,7 @@ def train(data: str, seed: int, out, epochs: int | None = None, schedule: str = 
     wall = wall_before + time.perf_counter() - t_start
     tr.model.eval()
     quality = evaluate_model(tr.model, seed=quality_seed)
+    quality["bar_applies"] = info["data"] == "pfsm"  # the PFSM bar; Task 3 data has no PFSM
     last = tr.history[-1] if tr.history else {}
     meta = {"data": info["data"], "data_hash": dh, "data_info": info, "seed": int(seed), "epochs": tr.epoch,
             "schedule": schedule, "chunk_len": tr.L, "init": str(init) if init else None, "w_train": list(W_TRAIN), "lr": LR,
