@@ -180,7 +180,7 @@ def write_simulated(path, task: str, model: str, policy: str, seed: int = 0, ste
 
 def write_experiment(folder, models: int = 4, tasks=("task1", "task2", "task3"),
                      policies=("adaptive", "fixed-high", "fixed-low"), steps: int = 3000, seed: int = 0,
-                     effect: float = 1.0) -> list[Path]:
+                     effect: float = 1.0, robot: bool = False) -> list[Path]:
     """A full synthetic experiment set: one log per model x task x policy in ``folder``."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -190,5 +190,5 @@ def write_experiment(folder, models: int = 4, tasks=("task1", "task2", "task3"),
             for policy in policies:
                 model = f"pfsm_seed{mi}" if task != "task3" else f"kin_seed{mi}"
                 out.append(write_simulated(folder / f"{task}_{model}_{policy}.mcap", task, model, policy,
-                                           seed=seed, steps=steps, model_index=mi, effect=effect))
+                                           seed=seed, steps=steps, model_index=mi, effect=effect, robot=robot))
     return out

@@ -1,6 +1,6 @@
 """``torobo-sim bench analyze``: time to read the logs against time to compute, on the
 experiment set in runs/ if it holds logs, else on a synthetic full-size set
-(4 models x 3 tasks x 3 policies x 3000 steps, seed 0)."""
+(4 models x 3 tasks x 3 policies x 3000 steps, link transforms included, seed 0)."""
 
 from __future__ import annotations
 
@@ -24,9 +24,9 @@ def _source(tmp: Path, quick: bool):
     spec = dict(SYNTHETIC, steps=1000 if quick else SYNTHETIC["steps"])
     t = time.perf_counter()
     write_experiment(tmp / "runs", models=spec["models"], tasks=spec["tasks"], policies=spec["policies"],
-                     steps=spec["steps"], seed=spec["seed"])
+                     steps=spec["steps"], seed=spec["seed"], robot=True)
     return [tmp / "runs"], (f"synthetic: {spec['models']} models x {len(spec['tasks'])} tasks x "
-                            f"{len(spec['policies'])} policies x {spec['steps']} steps, seed {spec['seed']} "
+                            f"{len(spec['policies'])} policies x {spec['steps']} steps with /tf, seed {spec['seed']} "
                             f"(written in {time.perf_counter() - t:.1f} s)")
 
 
