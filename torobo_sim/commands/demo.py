@@ -20,10 +20,9 @@ def run(args):
     import time
     from pathlib import Path
 
-    from tqdm import tqdm
-
     from torobo_sim import paths
     from torobo_sim.analysis.episode import episode_figure, format_regime_table, regime_summary
+    from torobo_sim.commands._progress import step_progress
     from torobo_sim.logs.reader import read_run
     from torobo_sim.logs.writer import check_output_path
     from torobo_sim.runner.closed_loop import run_episode
@@ -35,9 +34,9 @@ def run(args):
     model = Path(args.model) if args.model else paths.MODELS_DIR / "pfsm_seed0.pt"
     print(f"torobo-sim demo: Task 1, first {args.steps} steps, model {model}, adaptive meta-prior")
     t0 = time.perf_counter()
-    with tqdm(total=args.steps, unit="step", desc="task1") as bar:
+    with step_progress("task1") as progress:
         res = run_episode("task1", model, policy="adaptive", seed=args.seed, steps=args.steps,
-                          out_path=log_path, force=args.force, progress=lambda d, n: bar.update(d - bar.n))
+                          out_path=log_path, force=args.force, progress=progress)
     log = read_run(log_path)
     summary = regime_summary(log)
     episode_figure(log, fig_path)

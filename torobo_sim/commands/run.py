@@ -33,20 +33,13 @@ def parse_overrides(items):
 
 
 def run(args):
-    from tqdm import tqdm
-
+    from torobo_sim.commands._progress import step_progress
     from torobo_sim.runner.closed_loop import run_episode
 
-    bar = tqdm(total=args.steps, desc=f"{args.task} {args.policy}", unit="step")
-
-    def progress(done, total):
-        bar.total = total
-        bar.update(done - bar.n)
-
-    res = run_episode(args.task, args.model, policy=args.policy, seed=args.seed, steps=args.steps,
-                      out_path=args.out, force=args.force, overrides=parse_overrides(args.set),
-                      progress=progress)
-    bar.close()
+    with step_progress(f"{args.task} {args.policy}") as progress:
+        res = run_episode(args.task, args.model, policy=args.policy, seed=args.seed, steps=args.steps,
+                          out_path=args.out, force=args.force, overrides=parse_overrides(args.set),
+                          progress=progress)
     state = "interrupted after" if res.interrupted else "finished"
     print(f"{state} {res.steps} steps in {res.wall_s:.1f} s, {res.switches} meta-prior switches -> {res.path}")
     return 130 if res.interrupted else 0

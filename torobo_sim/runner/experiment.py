@@ -37,17 +37,13 @@ def plan_runs(task, models_glob: str | None, policies, out_dir, force: bool = Fa
 
 def _run_job(task, model, policy, out, seed, steps, force, position):
     import torch
-    from tqdm import tqdm
 
+    from torobo_sim.commands._progress import step_progress
     from torobo_sim.runner.closed_loop import run_episode
 
     torch.set_num_threads(1)
     label = f"{Path(model).stem} {policy}"
-    with tqdm(desc=f"{label:<24}", position=position, leave=True, unit="step", dynamic_ncols=True) as bar:
-        def progress(done, total):
-            bar.total = total
-            bar.update(done - bar.n)
-
+    with step_progress(f"{label:<24}", position=position, leave=True, dynamic_ncols=True) as progress:
         res = run_episode(task, model, policy=policy, seed=seed, steps=steps, out_path=out, force=force,
                           progress=progress)
     return model, policy, res
