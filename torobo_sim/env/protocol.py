@@ -194,7 +194,7 @@ def make_protocol(name: str, phases, primitives, human: dict, description: str =
     return Protocol(name=name, description=description, data=data,
                     regulation={"w_high": 1.0, "w_low": 0.01, "thr_low": 0.0005, "thr_high": 0.040,
                                 "temp": 0.005, "w_initial": "high"},
-                    inference={"window": 100, "iterations": 30, "lr": 0.1},
+                    inference={"window": 100, "iterations": 30, "lr": 0.03},
                     human=dict(human), phases=tuple(phases), primitives=tuple(primitives))
 
 
