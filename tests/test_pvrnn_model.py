@@ -142,3 +142,25 @@ def test_training_lowers_loss_and_resumes(tmp_path):
     tr2 = Trainer(x, mask, seed=0, chunk_len=20)
     tr2.load_state_dict(tr.state_dict())
     assert tr2.train_epoch().loss == pytest.approx(tr.train_epoch().loss, rel=1e-5)
+
+
+def test_train_command_resumes_and_writes_card(tmp_path):
+    import os
+
+    from torobo_sim.pvrnn.train import train, train_state_path
+
+    out = tmp_path / f"pytest_resume_{os.getpid()}.pt"
+    state = train_state_path(out)
+    try:
+        c1 = train("pfsm", 5, out, epochs=2, progress=False)
+        assert c1["epochs"] == 2 and state.is_file() and out.is_file()
+        with pytest.raises(UserError, match="--force"):
+            train("pfsm", 5, out, epochs=3, resume=True, progress=False)
+        c2 = train("pfsm", 5, out, epochs=3, resume=True, force=True, progress=False)
+        card = json.loads(out.with_suffix(".json").read_text())
+        assert c2["epochs"] == 3 == card["epochs"] and card["seed"] == 5 and card["data"] == "pfsm"
+        assert set(card["final_loss_terms"]) == {"loss", "recon", "kl1", "kl2"} and "quality" in card
+        _, meta = load_model(out)
+        assert meta["data_hash"] == card["data_hash"] and meta["epochs"] == 3
+    finally:
+        state.unlink(missing_ok=True)
