@@ -1,6 +1,5 @@
 """The numba fast path against the autograd reference; ER behaviour."""
 
-from pathlib import Path
 
 import numpy as np
 import pytest

@@ -50,7 +50,7 @@ def test_hysteresis():
 
 
 def test_seeded_and_policies():
-    a = [MetaPriorRegulator(TASK12, seed=5).update(0.04) for _ in range(1)]
+    a = MetaPriorRegulator(TASK12, seed=5).update(0.04) in (TASK12.w_high, TASK12.w_low)
     r1, r2 = MetaPriorRegulator(TASK12, seed=5), MetaPriorRegulator(TASK12, seed=5)
     e = np.random.default_rng(0).uniform(0, 0.08, 300)
     assert [r1.update(v) for v in e] == [r2.update(v) for v in e] and a
