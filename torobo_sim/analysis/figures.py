@@ -34,16 +34,28 @@ def _shade(ax, high: np.ndarray, free: np.ndarray | None = None) -> None:
         ax.fill_between(x[:-1], 0.95, 1.0, where=free, step="post", color="0.4", alpha=0.6, lw=0, transform=trans)
 
 
-def timeseries_figure(run, path: Path) -> Path:
+def timeseries_figure(run, path: Path, joints: bool = False) -> Path:
     """One run: meta-prior w, window-mean reconstruction error E_r and excess torque over
-    network steps, shaded by regime."""
+    network steps, shaded by regime; with ``joints``, a top panel of the observed (solid)
+    against the predicted (dashed) joint angles."""
     s = run.log.steps
     t = s["step"]
     high = samples.high_w(s["w"], run.w_high)
     free = np.asarray(s["phase"]) == "free"
     reg = run.log.run.get("regulation", {})
-    fig = Figure(figsize=(11, 7))
-    axes = fig.subplots(3, 1, sharex=True)
+    fig = Figure(figsize=(11, 9.5 if joints else 7))
+    axes = list(fig.subplots(4 if joints else 3, 1, sharex=True,
+                             gridspec_kw={"height_ratios": [2, 1, 1, 1] if joints else [1, 1, 1]}))
+    if joints:
+        ax = axes.pop(0)
+        names = run.log.run.get("observed_joints", [f"joint {i}" for i in range(4)])
+        for i in range(4):
+            ax.plot(t, s["x_obs"][:, i], color=f"C{i}", lw=1.1, label=names[i])
+            ax.plot(t, s["x_pred"][:, i], color=f"C{i}", lw=0.8, ls="--", alpha=0.8)
+        ax.set_ylabel("joint angle (normalised)")
+        ax.legend(loc="upper right", fontsize=7, ncol=2, title="solid: observed, dashed: predicted",
+                  title_fontsize=7)
+        _shade(ax, high, free)
     axes[0].step(t, s["w"], where="post", color="k", lw=1)
     axes[0].set_yscale("log")
     axes[0].set_ylabel("meta-prior w")
@@ -56,7 +68,7 @@ def timeseries_figure(run, path: Path) -> Path:
     axes[1].legend(loc="upper right", fontsize=8)
     axes[2].plot(t, s["excess_torque"], color="C3", lw=0.8)
     axes[2].set_ylabel("excess torque (N·m)")
-    axes[2].set_xlabel("network step")
+    axes[2].set_xlabel("network step (10 Hz)")
     for ax in axes:
         _shade(ax, high, free)
         ax.set_xlim(t[0] - 0.5, t[-1] + 0.5)
@@ -64,8 +76,8 @@ def timeseries_figure(run, path: Path) -> Path:
                Patch(color=LOW_COLOUR, alpha=0.5, label=f"low w (w = {run.w_low:g})")]
     if free.any():
         handles.append(Patch(color="0.4", alpha=0.6, label="free generation (no human; bar at top)"))
-    axes[0].legend(handles=handles, loc="lower center", bbox_to_anchor=(0.5, 1.0), fontsize=8, ncol=len(handles),
-                   frameon=False)
+    fig.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, 0.955), fontsize=8, ncol=len(handles),
+               frameon=False)
     fig.suptitle(f"{run.task}: model {run.model}, policy {run.policy} ({run.path.name})", y=0.98)
     return _save(fig, path)
 

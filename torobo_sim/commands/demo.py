@@ -21,9 +21,10 @@ def run(args):
     from pathlib import Path
 
     from torobo_sim import paths
-    from torobo_sim.analysis.episode import episode_figure, format_regime_table, regime_summary
+    from torobo_sim.analysis.episode import format_regime_table, regime_summary
+    from torobo_sim.analysis.figures import timeseries_figure
+    from torobo_sim.analysis.inputs import load_run
     from torobo_sim.commands._progress import step_progress
-    from torobo_sim.logs.reader import read_run
     from torobo_sim.logs.writer import check_output_path
     from torobo_sim.runner.closed_loop import run_episode
 
@@ -37,9 +38,9 @@ def run(args):
     with step_progress("task1") as progress:
         res = run_episode("task1", model, policy="adaptive", seed=args.seed, steps=args.steps,
                           out_path=log_path, force=args.force, progress=progress)
-    log = read_run(log_path)
-    summary = regime_summary(log)
-    episode_figure(log, fig_path)
+    run = load_run(log_path, states=False)
+    summary = regime_summary(run)
+    timeseries_figure(run, fig_path, joints=True)
     print()
     print(format_regime_table(summary))
     print(f"\nwall time {time.perf_counter() - t0:.1f} s for {res.steps} steps "

@@ -17,7 +17,7 @@ def configure(p):
 def run(args):
     from pathlib import Path
 
-    from torobo_sim.logs.reader import read_run
+    from torobo_sim.analysis.inputs import load_run
     from torobo_sim.runner.experiment import run_experiment
     from torobo_sim.analysis.episode import regime_summary
 
@@ -29,7 +29,7 @@ def run(args):
     print(header)
     print("-" * len(header))
     for model, policy, res in results:
-        s = regime_summary(read_run(res.path, states=False))
+        s = regime_summary(load_run(res.path, states=False))
         hi, lo = s["high"], s["low"]
         print(f"{Path(model).stem:<14} {policy:<11} {res.steps:>5} {res.switches:>6} {100 * s['low_fraction']:>7.1f} "
               f"{hi['recon_error_avg']:>8.4f} {lo['recon_error_avg']:>8.4f} {hi['excess_torque']:>9.3f} "
