@@ -7,7 +7,7 @@ import json
 import pytest
 
 from torobo_sim import paths
-from torobo_sim.analysis.inputs import sha256_file
+from torobo_sim.fileio import sha256_file
 from torobo_sim.analysis.regression import PLANTED, RUN_SPEC, TOLERANCES, compare
 from torobo_sim.cli import main
 from torobo_sim.commands.baseline import measure, metrics_of, planted_overrides, run_log

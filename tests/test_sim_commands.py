@@ -34,10 +34,10 @@ def test_render_refuses_overwrite_and_missing_folder(tmp_path):
     out = tmp_path / "scene.png"
     out.write_bytes(b"keep")
     r = _cli("render", "--out", str(out))
-    assert r.returncode == 2 and "already exists" in r.stderr and "Traceback" not in r.stderr
+    assert r.returncode == 2 and "exists (use --force" in r.stderr and "Traceback" not in r.stderr
     assert out.read_bytes() == b"keep"
     r = _cli("render", "--out", str(tmp_path / "nope" / "x.png"))
-    assert r.returncode == 2 and "no such directory" in r.stderr
+    assert r.returncode == 2 and "does not exist" in r.stderr
 
 
 def test_render_writes_a_png(tmp_path):

@@ -12,7 +12,7 @@ from matplotlib.patches import Patch
 
 from torobo_sim.analysis import samples
 from torobo_sim.analysis.metrics import LABELS, METRICS
-from torobo_sim.analysis.output import atomic_write
+from torobo_sim.fileio import atomic_write
 
 HIGH_COLOUR, LOW_COLOUR = "#2ca02c", "#ff7f0e"  # high-w green, low-w orange
 POLICY_COLOURS = {"adaptive": "#1f77b4", "fixed-high": HIGH_COLOUR, "fixed-low": LOW_COLOUR}
@@ -21,7 +21,9 @@ DPI = 110
 
 def _save(fig: Figure, path: Path) -> Path:
     FigureCanvasAgg(fig)
-    return atomic_write(path, lambda p: fig.savefig(p, dpi=DPI, format="png", bbox_inches="tight"))
+    with atomic_write(path) as f:
+        fig.savefig(f, dpi=DPI, format="png", bbox_inches="tight")
+    return Path(path)
 
 
 def _shade(ax, high: np.ndarray, free: np.ndarray | None = None) -> None:

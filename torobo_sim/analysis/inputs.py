@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -10,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from torobo_sim.errors import UserError
+from torobo_sim.fileio import sha256_file
 from torobo_sim.logs import schema
 from torobo_sim.logs.reader import RunLog, iter_topic, read_run
 
@@ -57,14 +57,6 @@ def collect_log_paths(items) -> list[Path]:
             seen.add(r)
             unique.append(p)
     return unique
-
-
-def sha256_file(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def load_run(path: Path, states: bool = True) -> Run:

@@ -8,7 +8,8 @@ from pathlib import Path
 from torobo_sim import __version__
 from torobo_sim.analysis import figures, latent, metrics, report, samples
 from torobo_sim.analysis.inputs import ensure_states, load_runs
-from torobo_sim.analysis.output import prepare_out_dir, write_json, write_text
+from torobo_sim.analysis.output import prepare_out_dir
+from torobo_sim.fileio import write_json, write_text
 
 OUTPUT_NAMES = ("metrics.json", "report.md", "figures")
 

@@ -64,11 +64,9 @@ def run(args):
     import time
 
     from torobo_sim import __version__
-    from torobo_sim.analysis.inputs import sha256_file
-    from torobo_sim.analysis.output import write_json
     from torobo_sim.analysis.regression import RUN_SPEC, TOLERANCES, compare
     from torobo_sim.errors import UserError
-    from torobo_sim.logs.writer import check_output_path
+    from torobo_sim.fileio import check_output_path, sha256_file, write_json
 
     out = check_output_path(args.out, args.force)
     model = model_path(RUN_SPEC, args.model)

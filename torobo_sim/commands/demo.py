@@ -25,7 +25,7 @@ def run(args):
     from torobo_sim.analysis.figures import timeseries_figure
     from torobo_sim.analysis.inputs import load_run
     from torobo_sim.commands._progress import step_progress
-    from torobo_sim.logs.writer import check_output_path
+    from torobo_sim.fileio import check_output_path
     from torobo_sim.runner.closed_loop import run_episode
 
     out = Path(args.out)

@@ -60,12 +60,12 @@ def run(args):
 
     import numpy as np
 
-    from torobo_sim.commands._output import atomic_write, check_output
+    from torobo_sim.fileio import atomic_write, check_output_path
     from torobo_sim.errors import UserError
 
     if args.steps <= 0:
         raise UserError(f"--steps {args.steps}: must be a positive integer")
-    out = check_output(args.out, args.force)
+    out = check_output_path(args.out, args.force)
     arrays, meta = record(args.seed, args.steps)
     with atomic_write(out) as f:
         np.savez(f, meta=np.array(json.dumps(meta)), **arrays)

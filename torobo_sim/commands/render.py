@@ -20,13 +20,13 @@ def run(args):
     import mujoco
     from PIL import Image
 
-    from torobo_sim.commands._output import atomic_write, check_output
+    from torobo_sim.fileio import atomic_write, check_output_path
     from torobo_sim.errors import UserError
     from torobo_sim.robot import model as rm
 
     if not (16 <= args.width <= 4096 and 16 <= args.height <= 4096):
         raise UserError(f"--width {args.width} --height {args.height}: each must be 16..4096")
-    out = check_output(args.out, args.force)
+    out = check_output_path(args.out, args.force)
     model = rm.load_model()
     if args.camera not in [model.camera(i).name for i in range(model.ncam)]:
         raise UserError(f"--camera {args.camera!r}: no such camera in the scene")

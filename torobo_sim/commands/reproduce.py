@@ -19,7 +19,8 @@ def run(args):
     import time
 
     from torobo_sim.analysis import pipeline, reproduction
-    from torobo_sim.analysis.output import prepare_out_dir, write_json, write_text
+    from torobo_sim.analysis.output import prepare_out_dir
+    from torobo_sim.fileio import write_json, write_text
     from torobo_sim.errors import UserError
 
     out = prepare_out_dir(Path(args.out), ("REPRODUCTION.md", "reproduction_metrics.json"), args.force)

@@ -5,32 +5,14 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
-from pathlib import Path
 
 import numpy as np
 from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from mcap_protobuf.writer import Writer
 
-from torobo_sim.errors import UserError
+from torobo_sim.fileio import check_output_path
 from torobo_sim.logs import schema
-
-
-def check_output_path(path: str | os.PathLike, force: bool = False) -> Path:
-    """Validate an output file path before any work starts: UserError if it exists (without
-    ``force``), if its folder is missing, or if the folder is not writable."""
-    path = Path(path)
-    if path.exists() and not force:
-        raise UserError(f"{path}: output file exists (use --force to overwrite)")
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise UserError(f"{folder}: output folder does not exist")
-    try:  # os.access says yes to root even where writing fails; try it
-        tempfile.TemporaryFile(dir=folder).close()
-    except OSError:
-        raise UserError(f"{folder}: output folder is not writable") from None
-    return path
 
 
 def _ns(t: float) -> int:

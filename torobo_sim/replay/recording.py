@@ -14,7 +14,7 @@ import rerun.blueprint as rrb
 
 from torobo_sim.errors import UserError
 from torobo_sim.logs.reader import read_run, read_transforms
-from torobo_sim.logs.writer import check_output_path
+from torobo_sim.fileio import check_output_path
 from torobo_sim.replay.geometry import body_archetypes, logged_geoms
 
 APP_ID = "torobo_sim_replay"

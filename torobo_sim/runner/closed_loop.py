@@ -16,7 +16,6 @@ prediction made at t with an observation the network had not seen.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import time
 from dataclasses import dataclass, field
@@ -26,7 +25,8 @@ import numpy as np
 
 from torobo_sim import __version__, paths
 from torobo_sim.errors import UserError
-from torobo_sim.logs.writer import RunLogWriter, check_output_path
+from torobo_sim.fileio import check_output_path, sha256_file
+from torobo_sim.logs.writer import RunLogWriter
 from torobo_sim.robot.joints import denormalise, normalise
 
 POLICIES = ("adaptive", "fixed-high", "fixed-low")
@@ -44,10 +44,6 @@ def resolve_task(task: str | Path) -> Path:
         known = ", ".join(sorted(f.stem for f in paths.TASKS_DIR.glob("*.toml")))
         raise UserError(f"unknown task {str(task)!r}: expected one of {known} or a .toml file")
     return candidate
-
-
-def sha256_file(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 @dataclass

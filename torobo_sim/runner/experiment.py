@@ -9,7 +9,7 @@ from pathlib import Path
 
 from torobo_sim import paths
 from torobo_sim.errors import UserError
-from torobo_sim.logs.writer import check_output_path
+from torobo_sim.fileio import check_output_path
 from torobo_sim.runner.closed_loop import POLICIES, resolve_task
 
 
