@@ -28,7 +28,7 @@ STEP_FIELDS = (
     ("phase", F.TYPE_STRING, _SCALAR, "'free' (no human contact) or 'interaction'"),
     ("primitive", F.TYPE_STRING, _SCALAR, "primitive the human imposes ('' if none)"),
     ("w", F.TYPE_DOUBLE, _SCALAR, "meta-prior active at this step (both layers)"),
-    ("q_obs", F.TYPE_DOUBLE, _REPEATED, "observed joint angles (4, rad)"),
+    ("q_obs", F.TYPE_DOUBLE, _REPEATED, "observed joint angles, as the network saw them (4, rad)"),
     ("q_target", F.TYPE_DOUBLE, _REPEATED, "target joint angles sent after this step (4, rad)"),
     ("x_obs", F.TYPE_DOUBLE, _REPEATED, "observation X_t (4, normalised)"),
     ("x_pred", F.TYPE_DOUBLE, _REPEATED, "prediction of X_{t+1} (4, normalised)"),
@@ -44,6 +44,7 @@ STEP_FIELDS = (
     ("hand_pos", F.TYPE_DOUBLE, _REPEATED, "left, right wrist site positions (6, m, world)"),
     ("free_energy", F.TYPE_DOUBLE, _SCALAR, "window free energy after ER"),
     ("er_iterations", F.TYPE_UINT32, _SCALAR, "ER iterations run this step"),
+    ("q_true", F.TYPE_DOUBLE, _REPEATED, "true joint angles (4, rad); differs from q_obs under sensor faults"),
 )
 STATES_FIELDS = (
     ("step", F.TYPE_UINT32, _SCALAR, "network step index"),

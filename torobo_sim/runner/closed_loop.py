@@ -28,6 +28,7 @@ from torobo_sim.errors import UserError
 from torobo_sim.fileio import check_output_path, sha256_file
 from torobo_sim.logs.writer import RunLogWriter
 from torobo_sim.robot.joints import denormalise, normalise
+from torobo_sim.runner.sensors import JointSensors
 
 POLICIES = ("adaptive", "fixed-high", "fixed-low")
 
@@ -67,7 +68,7 @@ def apply_overrides(protocol, overrides: dict | None):
         section, _, name = key.partition(".")
         if not name or not isinstance(getattr(protocol, section, None), dict):
             raise UserError(f"override {key!r}: expected SECTION.KEY with SECTION one of "
-                            "regulation, inference, human, controller")
+                            "regulation, inference, human, controller, sensor")
         sections.setdefault(section, dict(getattr(protocol, section)))[name] = value
     return dataclasses.replace(protocol, **sections)
 
@@ -92,8 +93,11 @@ def run_episode(task, model_path, policy: str = "adaptive", seed: int = 0, steps
         raise UserError(f"unknown policy {policy!r}: expected one of {', '.join(POLICIES)}")
     task_file = resolve_task(task)
     overrides = dict(overrides or {})
-    controller = {k.split(".", 1)[1]: overrides[k] for k in list(overrides) if k.startswith("controller.")}
-    protocol = apply_overrides(load_protocol(task_file), {k: v for k, v in overrides.items() if not k.startswith("controller.")})
+    runner_sections = ("controller.", "sensor.")
+    controller = {k.split(".", 1)[1]: v for k, v in overrides.items() if k.startswith("controller.")}
+    sensor = {k.split(".", 1)[1]: v for k, v in overrides.items() if k.startswith("sensor.")}
+    protocol = apply_overrides(load_protocol(task_file),
+                               {k: v for k, v in overrides.items() if not k.startswith(runner_sections)})
     model_path = Path(model_path)
     model, meta = load_model(model_path)
     if meta.get("data") != protocol.data:
@@ -105,7 +109,8 @@ def run_episode(task, model_path, policy: str = "adaptive", seed: int = 0, steps
     out_path = check_output_path(out_path, force)
 
     seeds = {"run": int(seed), "regulator": int(seed), "inference": int(seed) + 1,
-             "human": int(protocol.human.get("seed", 0)) + int(seed)}
+             "human": int(protocol.human.get("seed", 0)) + int(seed), "sensor": int(seed) + 2}
+    sensors = JointSensors.from_options(seeds["sensor"], sensor)
     sim = environment.make(protocol, seeds["human"], controller=controller)
     er = ErrorRegression(model, window=int(protocol.inference["window"]),
                          iterations=int(protocol.inference["iterations"]),
@@ -132,7 +137,8 @@ def run_episode(task, model_path, policy: str = "adaptive", seed: int = 0, steps
         with StopFlag() as stop:
             obs = sim.reset()
             for t in range(total + 1):
-                x_t = normalise(obs.q)
+                q_seen = sensors.read(obs.q, t)
+                x_t = normalise(q_seen)
                 if pending is not None:
                     pending["pred_error"] = prospective_prediction_error(pending["x_pred"], x_t)
                     writer.write_step(pending)
@@ -150,7 +156,7 @@ def run_episode(task, model_path, policy: str = "adaptive", seed: int = 0, steps
                 phase, primitive = sim.schedule(t)
                 pending = {
                     "step": t, "time": obs.time, "phase": phase, "primitive": primitive, "w": w_t,
-                    "q_obs": obs.q, "q_target": q_target, "x_obs": x_t, "x_pred": x_pred,
+                    "q_obs": q_seen, "q_true": obs.q, "q_target": q_target, "x_obs": x_t, "x_pred": x_pred,
                     "x_recon": res.recon_window[-1], "recon_error": res.recon_error,
                     "recon_error_avg": res.recon_error_avg, "kl_l1": res.kl[0], "kl_l2": res.kl[1],
                     "excess_torque": obs.excess_torque, "human_force": float(np.sum(obs.human_force)),
