@@ -17,7 +17,8 @@
    output is the prediction (the next motor target), ``n_predict`` outputs if asked.
 
 Backends: ``"fast"`` (numba, fast.py) and ``"reference"`` (PyTorch autograd on model.py,
-float64). They compute the same thing; tests check they agree.
+float64; only the window's h states, which ``PVRNN.forward`` does not return, are recomputed
+with the fast forward). They compute the same thing; tests check they agree.
 """
 
 from __future__ import annotations
