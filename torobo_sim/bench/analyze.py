@@ -1,5 +1,6 @@
 """``torobo-sim bench analyze``: time to read the logs against time to compute, on the
-experiment set in runs/ if it holds logs, else on a synthetic full-size set
+full experiment set in runs/full/ (the README's experiment commands) if it holds logs, else on
+a synthetic full-size set
 (4 models x 3 tasks x 3 policies x 3000 steps, link transforms included, seed 0)."""
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ SYNTHETIC = {"models": 4, "tasks": ("task1", "task2", "task3"), "policies": ("ad
 
 
 def _source(tmp: Path, quick: bool):
-    runs_dir = paths.ROOT / "runs"
+    runs_dir = paths.ROOT / "runs" / "full"
     if runs_dir.is_dir() and any(runs_dir.rglob("*.mcap")):
         return [runs_dir], f"{runs_dir} ({sum(1 for _ in runs_dir.rglob('*.mcap'))} logs)"
     from torobo_sim.analysis.synthetic import write_experiment
