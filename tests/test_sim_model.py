@@ -8,7 +8,7 @@ from torobo_sim.paths import ROBOT_XML, SCENE_XML
 from torobo_sim.robot import joints, model as rm
 from torobo_sim.robot.controller import ImpedanceController
 
-# documented in docs/sim.md
+# documented in the README ("The robot")
 HOLD_DRIFT_BOUND = 0.005  # rad, max |q - q_hold| over 10 s with nothing touching
 
 

@@ -4,7 +4,7 @@ Two layers, indexed 0 = bottom (l = 1: 60 d, 2 z, tau 3) and 1 = top (l = 2: 30 
 tau 6), and a 4-D tanh output from the bottom layer. Every equation is one function below with
 the equation in its docstring; ``PVRNN.forward`` composes them over time.
 
-Choices (see docs/pvrnn.md):
+Choices (see the README, "The mind"):
 
 - Top-down and bottom-up connections use the PREVIOUS step's states, exactly as the equation
   in method.md (``d^{l+1}_{t-1}`` and ``d^{l-1}_{t-1}``), so both layers update in parallel.
