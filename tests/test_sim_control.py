@@ -8,7 +8,7 @@ from torobo_sim.human.plans import primitive_plan
 from torobo_sim.human.scripted import ScriptedHuman
 from torobo_sim.motion.primitives import PERIOD, primitive_at
 from torobo_sim.robot import model as rm
-from torobo_sim.robot.controller import ImpedanceController
+from torobo_sim.robot.controller import held_at_posture
 from torobo_sim.robot.joints import denormalise
 
 TRACKING_RMS_BOUND = 0.01   # rad, observed joints, no human (README, "The robot")
@@ -21,12 +21,7 @@ def model():
 
 
 def _run(model, prim_robot, n_steps, human_prim=None, stiffness=400.0, robot_holds=False):
-    d = mujoco.MjData(model)
-    q = rm.hold_posture(model)
-    d.qpos[:] = q
-    mujoco.mj_forward(model, d)
-    c = ImpedanceController(model, d)
-    c.reset(q)
+    d, c, q = held_at_posture(model)
     h = ScriptedHuman(model, d, stiffness=stiffness)
     h.reset()
     obs = rm.observed_dof_index(model)

@@ -6,7 +6,7 @@ import pytest
 
 from torobo_sim.paths import ROBOT_XML, SCENE_XML
 from torobo_sim.robot import joints, model as rm
-from torobo_sim.robot.controller import ImpedanceController
+from torobo_sim.robot.controller import held_at_posture
 
 # documented in the README ("The robot")
 HOLD_DRIFT_BOUND = 0.005  # rad, max |q - q_hold| over 10 s with nothing touching
@@ -74,12 +74,7 @@ def test_link_poses_and_geom_table(model):
 
 
 def test_hold_posture_10s_stays_finite_and_drifts_little(model):
-    d = mujoco.MjData(model)
-    q = rm.hold_posture(model)
-    d.qpos[:] = q
-    mujoco.mj_forward(model, d)
-    c = ImpedanceController(model, d)
-    c.reset(q)
+    d, c, q = held_at_posture(model)
     drift = 0.0
     for n in range(100):  # 10 s
         c.set_target(q)

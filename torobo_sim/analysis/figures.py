@@ -12,6 +12,7 @@ from matplotlib.patches import Patch
 
 from torobo_sim.analysis import samples
 from torobo_sim.analysis.metrics import LABELS, METRICS
+from torobo_sim.analysis.report import fmt_ci
 from torobo_sim.fileio import atomic_write
 
 HIGH_COLOUR, LOW_COLOUR = "#2ca02c", "#ff7f0e"  # high-w green, low-w orange
@@ -102,14 +103,6 @@ def _bar(ax, x, summary: dict, colour: str) -> None:
     ax.bar(x, m, color=colour, alpha=0.75, width=0.6, yerr=yerr, capsize=5, ecolor="k", zorder=2)
 
 
-def _fmt_ci(d: dict) -> str:
-    if d.get("mean") is None:
-        return "n/a"
-    if d.get("ci_low") is None:
-        return f"{d['mean']:.3g}"
-    return f"{d['mean']:.3g} [{d['ci_low']:.3g}, {d['ci_high']:.3g}]"
-
-
 def regime_bars_figure(task: str, policy: str, effects: dict, path: Path) -> Path:
     """Across-model means per regime (bars), 95% CI (error bars), one dot per model and a
     line joining each model's high-w and low-w values; titles give the paired difference."""
@@ -123,7 +116,7 @@ def regime_bars_figure(task: str, policy: str, effects: dict, path: Path) -> Pat
         _dots_and_lines(ax, [0, 1], [e["high"]["per_model"], e["low"]["per_model"]])
         ax.set_xticks([0, 1], ["high w", "low w"])
         ax.set_ylabel(LABELS[m], fontsize=8)
-        ax.set_title(f"{m}\nhigh − low: {_fmt_ci(e['diff_high_minus_low'])}", fontsize=9)
+        ax.set_title(f"{m}\nhigh − low: {fmt_ci(e['diff_high_minus_low'], digits=3)}", fontsize=9)
     fig.suptitle(f"{task}, policy {policy}: across-model means, 95% Student-t CI (n = {n_models} models); "
                  "dots and lines: individual models")
     fig.tight_layout()
@@ -144,7 +137,7 @@ def policy_bars_figure(task: str, comparison: dict, path: Path) -> Path:
             _bar(ax, i, summ, POLICY_COLOURS.get(p, "0.6"))
             cols.append(summ["per_model"])
             if p != "adaptive":
-                titles.append(f"ad − {p}: {_fmt_ci(src[m]['diff_adaptive_minus_other'])}")
+                titles.append(f"ad − {p}: {fmt_ci(src[m]['diff_adaptive_minus_other'], digits=3)}")
         if len({len(c) for c in cols}) == 1:
             _dots_and_lines(ax, list(range(len(policies))), cols)
         ax.set_xticks(range(len(policies)), policies)

@@ -21,12 +21,13 @@ def fmt(x, digits: int = 4) -> str:
     return "n/a" if x is None else f"{x:.{digits}g}"
 
 
-def fmt_ci(d: dict) -> str:
+def fmt_ci(d: dict, digits: int = 4) -> str:
+    """Mean [CI low, CI high], or the mean alone where n is too small for a CI."""
     if d.get("mean") is None:
         return "n/a"
     if d.get("ci_low") is None:
-        return f"{fmt(d['mean'])} (no CI, n = {d['n']})"
-    return f"{fmt(d['mean'])} [{fmt(d['ci_low'])}, {fmt(d['ci_high'])}]"
+        return f"{fmt(d['mean'], digits)} (no CI, n = {d['n']})"
+    return f"{fmt(d['mean'], digits)} [{fmt(d['ci_low'], digits)}, {fmt(d['ci_high'], digits)}]"
 
 
 def regime_table(effects: dict) -> list[str]:

@@ -22,15 +22,10 @@ def _loop(which: str, n_net: int) -> float:
     from torobo_sim.human.plans import primitive_plan
     from torobo_sim.human.scripted import ScriptedHuman
     from torobo_sim.robot import model as rm
-    from torobo_sim.robot.controller import ImpedanceController
+    from torobo_sim.robot.controller import held_at_posture
 
     m = rm.load_model()
-    d = mujoco.MjData(m)
-    q = rm.hold_posture(m)
-    d.qpos[:] = q
-    mujoco.mj_forward(m, d)
-    ctrl = ImpedanceController(m, d)
-    ctrl.reset(q)
+    d, ctrl, q = held_at_posture(m)
     human = ScriptedHuman(m, d)
     human.reset()
     plan = primitive_plan("B", n_net)

@@ -164,3 +164,15 @@ class ImpedanceController:
     def excess_torque(self) -> float:
         """Excess torque of the network step just simulated (see ``excess_torque``)."""
         return excess_torque(float(self.acc[0]))
+
+
+def held_at_posture(model: mujoco.MjModel) -> tuple[mujoco.MjData, ImpedanceController, np.ndarray]:
+    """A fresh MjData at the hold posture (forward kinematics done) and an
+    ImpedanceController reset to it; returns (data, controller, hold qpos)."""
+    data = mujoco.MjData(model)
+    q = rm.hold_posture(model)
+    data.qpos[:] = q
+    mujoco.mj_forward(model, data)
+    controller = ImpedanceController(model, data)
+    controller.reset(q)
+    return data, controller, q
