@@ -194,3 +194,15 @@ def test_log_opens_in_rerun_mcap_importer_with_numeric_columns(demo_log, tmp_pat
     for name in ("w", "recon_error", "recon_error_avg", "kl_l1", "kl_l2", "pred_error", "excess_torque"):
         assert pa.types.is_floating(types[name]), (name, types[name])
     assert pa.types.is_floating(types["q_obs"].value_type)
+
+
+def test_task3_run_never_reuses_a_recording_seed(tmp_path):
+    from torobo_sim.runner.closed_loop import recording_seeds
+
+    assert recording_seeds() == {101, 102, 103, 104}
+    with pytest.raises(UserError, match="kinesthetic training recording"):
+        run_episode("task3", paths.MODELS_DIR / "task3_seed0.pt", seed=1, steps=5,
+                    out_path=tmp_path / "x.mcap", overrides={"human.seed": 101})
+    with pytest.raises(UserError, match="non-negative"):
+        run_episode("task3", paths.MODELS_DIR / "task3_seed0.pt", seed=-1, steps=5, out_path=tmp_path / "x.mcap")
+    assert not list(tmp_path.iterdir())

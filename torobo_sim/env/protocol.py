@@ -21,7 +21,6 @@ from __future__ import annotations
 import dataclasses
 import tomllib
 from pathlib import Path
-from types import MappingProxyType
 
 from torobo_sim.errors import UserError
 from torobo_sim.motion.primitives import NAMES

@@ -34,7 +34,7 @@ import numpy as np
 from numba import njit
 
 from torobo_sim.robot import model as rm
-from torobo_sim.robot.joints import ALL_JOINTS, OBSERVED_JOINTS
+from torobo_sim.robot.joints import ALL_JOINTS
 
 # Gains per joint: (Kp in N*m/rad, Kd in N*m*s/rad). Observed joints are soft enough that a
 # 20-60 N pull at the wrist visibly moves the arm; posture joints are stiffer.

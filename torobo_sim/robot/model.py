@@ -11,7 +11,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from torobo_sim.paths import ROBOT_XML, SCENE_XML
+from torobo_sim.paths import SCENE_XML
 from torobo_sim.robot.joints import ALL_JOINTS, HOLD_POSTURE, OBSERVED_JOINTS, denormalise
 
 # Grasp points of the scripted human: on each forearm (arm link_5), 4 cm above the wrist.

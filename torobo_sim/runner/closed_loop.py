@@ -16,7 +16,7 @@ prediction made at t with an observation the network had not seen.
 
 from __future__ import annotations
 
-import json
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -82,13 +82,15 @@ def run_episode(task, model_path, policy: str = "adaptive", seed: int = 0, steps
     failure discards the partial log; SIGINT/SIGTERM end the run after the current step
     with a finished, valid log. ``progress`` is an optional callable(step, total).
     """
-    from torobo_sim.env.protocol import load_protocol
+    from torobo_sim.env.protocol import LESS_CONSTRAINED, load_protocol
     from torobo_sim.pvrnn.checkpoint import load_model
     from torobo_sim.pvrnn.inference import ErrorRegression
     from torobo_sim.pvrnn.regulator import MetaPriorRegulator, RegulationParams
     from torobo_sim.runner import environment
     from torobo_sim.runner.interrupt import StopFlag
 
+    if int(seed) < 0:
+        raise UserError(f"--seed {seed}: must be a non-negative integer")
     if policy not in POLICIES:
         raise UserError(f"unknown policy {policy!r}: expected one of {', '.join(POLICIES)}")
     task_file = resolve_task(task)
@@ -111,6 +113,9 @@ def run_episode(task, model_path, policy: str = "adaptive", seed: int = 0, steps
     seeds = {"run": int(seed), "regulator": int(seed), "inference": int(seed) + 1,
              "human": int(protocol.human.get("seed", 0)) + int(seed), "sensor": int(seed) + 2}
     sensors = JointSensors.from_options(seeds["sensor"], sensor)
+    if LESS_CONSTRAINED in protocol.primitives and seeds["human"] in recording_seeds():
+        raise UserError(f"--seed {seed}: the human's seed {seeds['human']} is that of a kinesthetic training "
+                        "recording; a Task 3 run must not replay its training data, choose another seed")
     sim = environment.make(protocol, seeds["human"], controller=controller)
     er = ErrorRegression(model, window=int(protocol.inference["window"]),
                          iterations=int(protocol.inference["iterations"]),
@@ -176,6 +181,12 @@ def run_episode(task, model_path, policy: str = "adaptive", seed: int = 0, steps
     writer.close()
     return EpisodeResult(path=out_path, steps=done, interrupted=interrupted,
                          wall_s=time.perf_counter() - t0, switches=switches)
+
+
+def recording_seeds() -> set[int]:
+    """Human seeds of the shipped kinesthetic recordings (``models/data/kinesthetic_seed<S>.npz``)."""
+    found = (re.fullmatch(r"kinesthetic_seed(-?\d+)", p.stem) for p in (paths.MODELS_DIR / "data").glob("*.npz"))
+    return {int(m.group(1)) for m in found if m}
 
 
 def prospective_prediction_error(x_pred: np.ndarray, x_next: np.ndarray) -> float:
