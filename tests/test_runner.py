@@ -206,3 +206,10 @@ def test_task3_run_never_reuses_a_recording_seed(tmp_path):
     with pytest.raises(UserError, match="non-negative"):
         run_episode("task3", paths.MODELS_DIR / "task3_seed0.pt", seed=-1, steps=5, out_path=tmp_path / "x.mcap")
     assert not list(tmp_path.iterdir())
+
+
+def test_unknown_override_field_is_named(tmp_path):
+    r = _cli("run", "task1", "--model", str(MODEL), "--steps", "5", "--out", str(tmp_path / "x.mcap"),
+             "--set", "regulation.thr_middle=0.1")
+    assert r.returncode == 2 and "[regulation] has no field 'thr_middle'" in r.stderr
+    assert "Traceback" not in r.stderr and not list(tmp_path.iterdir())

@@ -69,7 +69,11 @@ def apply_overrides(protocol, overrides: dict | None):
         if not name or not isinstance(getattr(protocol, section, None), dict):
             raise UserError(f"override {key!r}: expected SECTION.KEY with SECTION one of "
                             "regulation, inference, human, controller, sensor")
-        sections.setdefault(section, dict(getattr(protocol, section)))[name] = value
+        current = getattr(protocol, section)
+        if name not in current:
+            raise UserError(f"override {key!r}: [{section}] has no field {name!r} "
+                            f"(expected one of {', '.join(sorted(current))})")
+        sections.setdefault(section, dict(current))[name] = value
     return dataclasses.replace(protocol, **sections)
 
 
