@@ -56,7 +56,17 @@ def run_summary(run: Run) -> dict:
         pooled[m] = finite_or_none(v.mean()) if v.size else None
     pooled["n_samples"] = int(keep.sum())
     out["all"] = pooled
+    out["low_w_fraction"] = low_w_fraction_by_phase(s["phase"], high)
     return out
+
+
+def low_w_fraction_by_phase(phase, high) -> dict:
+    """Share of steps under low w in each phase ('free', 'interaction'; None where a run has
+    no such steps): low w during free generation, with no human touching the robot, is a
+    switch the world did not call for (e.g. driven by a faulty sensor)."""
+    phase = np.asarray(phase)
+    return {p: (float(np.mean(~high[phase == p])) if np.any(phase == p) else None)
+            for p in ("free", "interaction")}
 
 
 def _value(summary: dict | None, part: str, metric: str) -> float:

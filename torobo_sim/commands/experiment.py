@@ -12,18 +12,21 @@ def configure(p):
     p.add_argument("--steps", type=int, help="network steps per run (default: the whole task)")
     p.add_argument("--jobs", type=int, help="parallel processes (default: all cores)")
     p.add_argument("--force", action="store_true", help="overwrite existing logs")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override a task-file value for every run, e.g. sensor.noise_std=0.05")
 
 
 def run(args):
     from pathlib import Path
 
     from torobo_sim.analysis.inputs import load_run
+    from torobo_sim.commands.run import parse_overrides
     from torobo_sim.runner.experiment import run_experiment
     from torobo_sim.analysis.episode import regime_summary
 
     policies = [p.strip() for p in args.policies.split(",") if p.strip()]
     results = run_experiment(args.task, args.models, policies, args.out, seed=args.seed, steps=args.steps,
-                             jobs=args.jobs, force=args.force)
+                             jobs=args.jobs, force=args.force, overrides=parse_overrides(args.set))
     print()
     header = f"{'model':<14} {'policy':<11} {'steps':>5} {'switch':>6} {'low-w %':>7} {'E_r hi':>8} {'E_r lo':>8} {'tau_ex hi':>9} {'tau_ex lo':>9} {'wall s':>7}"
     print(header)

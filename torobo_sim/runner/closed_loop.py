@@ -77,6 +77,23 @@ def apply_overrides(protocol, overrides: dict | None):
     return dataclasses.replace(protocol, **sections)
 
 
+def split_overrides(protocol, overrides: dict):
+    """Apply the task-file overrides to ``protocol`` and return it with the runner's own
+    sections: ``(protocol, controller options, sensor options)``, all validated."""
+    from torobo_sim.runner.environment import CONTROLLER_OPTIONS
+
+    runner = {"controller": {}, "sensor": {}}
+    task_file = {}
+    for key, value in overrides.items():
+        section, _, name = key.partition(".")
+        (runner[section] if section in runner else task_file)[name if section in runner else key] = value
+    bad = sorted(set(runner["controller"]) - set(CONTROLLER_OPTIONS))
+    if bad:
+        raise UserError(f"override controller.{bad[0]}: expected one of {', '.join(CONTROLLER_OPTIONS)}")
+    JointSensors.from_options(0, runner["sensor"])  # validates
+    return apply_overrides(protocol, task_file), runner["controller"], runner["sensor"]
+
+
 def run_episode(task, model_path, policy: str = "adaptive", seed: int = 0, steps: int | None = None,
                 out_path=None, force: bool = False, overrides: dict | None = None,
                 progress=None, log_transforms: bool = True) -> EpisodeResult:
@@ -99,11 +116,7 @@ def run_episode(task, model_path, policy: str = "adaptive", seed: int = 0, steps
         raise UserError(f"unknown policy {policy!r}: expected one of {', '.join(POLICIES)}")
     task_file = resolve_task(task)
     overrides = dict(overrides or {})
-    runner_sections = ("controller.", "sensor.")
-    controller = {k.split(".", 1)[1]: v for k, v in overrides.items() if k.startswith("controller.")}
-    sensor = {k.split(".", 1)[1]: v for k, v in overrides.items() if k.startswith("sensor.")}
-    protocol = apply_overrides(load_protocol(task_file),
-                               {k: v for k, v in overrides.items() if not k.startswith(runner_sections)})
+    protocol, controller, sensor = split_overrides(load_protocol(task_file), overrides)
     model_path = Path(model_path)
     model, meta = load_model(model_path)
     if meta.get("data") != protocol.data:

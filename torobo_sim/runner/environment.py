@@ -3,8 +3,6 @@
 
 from __future__ import annotations
 
-from torobo_sim.errors import UserError
-
 CONTROLLER_OPTIONS = ("gain_scale",)
 
 
@@ -18,8 +16,6 @@ def make(protocol, human_seed: int, controller: dict | None = None):
 
     sim = Simulation(protocol, human_seed=human_seed)
     for key, value in (controller or {}).items():
-        if key not in CONTROLLER_OPTIONS:
-            raise UserError(f"override controller.{key}: expected one of {', '.join(CONTROLLER_OPTIONS)}")
         if key == "gain_scale":
             sim.task.controller.kp *= float(value)
             sim.task.controller.kd *= float(value)

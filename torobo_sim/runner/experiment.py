@@ -10,14 +10,16 @@ from pathlib import Path
 from torobo_sim import paths
 from torobo_sim.errors import UserError
 from torobo_sim.fileio import check_output_path
-from torobo_sim.runner.closed_loop import POLICIES, resolve_task
+from torobo_sim.runner.closed_loop import POLICIES, resolve_task, split_overrides
 
 
-def plan_runs(task, models_glob: str | None, policies, out_dir, force: bool = False):
-    """The list of (model, policy, out_path) jobs; every output checked before any run starts."""
+def plan_runs(task, models_glob: str | None, policies, out_dir, force: bool = False, overrides=None):
+    """The list of (model, policy, out_path) jobs; every output and override checked before
+    any run starts."""
     from torobo_sim.env.protocol import load_protocol
 
     protocol = load_protocol(resolve_task(task))
+    split_overrides(protocol, overrides or {})
     pattern = models_glob or str(paths.MODELS_DIR / f"{protocol.data}_seed*.pt")
     models = sorted(glob.glob(pattern))
     if not models:
@@ -35,7 +37,7 @@ def plan_runs(task, models_glob: str | None, policies, out_dir, force: bool = Fa
     return protocol, jobs
 
 
-def _run_job(task, model, policy, out, seed, steps, force, position):
+def _run_job(task, model, policy, out, seed, steps, force, overrides, position):
     import torch
 
     from torobo_sim.commands._progress import step_progress
@@ -45,20 +47,20 @@ def _run_job(task, model, policy, out, seed, steps, force, position):
     label = f"{Path(model).stem} {policy}"
     with step_progress(f"{label:<24}", position=position, leave=True, dynamic_ncols=True) as progress:
         res = run_episode(task, model, policy=policy, seed=seed, steps=steps, out_path=out, force=force,
-                          progress=progress)
+                          overrides=overrides, progress=progress)
     return model, policy, res
 
 
 def run_experiment(task, models_glob=None, policies=POLICIES, out_dir="runs", seed=0, steps=None,
-                   jobs=None, force=False):
+                   jobs=None, force=False, overrides=None):
     """Run every (model, policy) of ``task``; returns a list of (model, policy, EpisodeResult)."""
     from tqdm import tqdm
 
-    _protocol, plan = plan_runs(task, models_glob, policies, out_dir, force)
+    _protocol, plan = plan_runs(task, models_glob, policies, out_dir, force, overrides)
     workers = max(1, min(jobs or os.cpu_count() or 1, len(plan)))
     results = []
     with ProcessPoolExecutor(max_workers=workers, initializer=tqdm.set_lock, initargs=(tqdm.get_lock(),)) as ex:
-        futures = [ex.submit(_run_job, task, m, p, out, seed, steps, force, i)
+        futures = [ex.submit(_run_job, task, m, p, out, seed, steps, force, overrides, i)
                    for i, (m, p, out) in enumerate(plan)]
         for fut in as_completed(futures):
             results.append(fut.result())
