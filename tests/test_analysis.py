@@ -155,7 +155,7 @@ def test_report_contains_every_table_and_figure(experiment, tmp_path):
     for task in ("task1", "task2", "task3"):
         assert f"## {task}" in report
         section = report.split(f"## {task}")[1].split("\n## ")[0]
-        assert "### Regime effects" in section and "### Adaptive against fixed policies" in section
+        assert "### Regime effects" in section and "### Adaptive against the other policies" in section
         for m in ("recon_error", "recon_error_avg", "kl_l1", "kl_l2", "pred_error", "excess_torque"):
             assert section.count(f"| {m} |") >= 2  # regime table and policy table
         assert f"**{task}** (adaptive policy" in section  # the plain statement

@@ -58,3 +58,20 @@ def test_seeded_and_policies():
     assert {hi.update(v) for v in e} == {1.0} and {lo.update(v) for v in e} == {0.01}
     with pytest.raises(UserError, match="policy"):
         MetaPriorRegulator(TASK12, "sometimes")
+
+
+def test_graded_policy_is_a_smooth_continuum_in_log_w():
+    import math
+
+    from torobo_sim.pvrnn.regulator import TASK12, MetaPriorRegulator, graded_meta_prior, regime_threshold
+
+    p = TASK12
+    mid = 0.5 * (p.thr_low + p.thr_high)
+    assert math.isclose(graded_meta_prior(mid, p), math.sqrt(p.w_high * p.w_low))  # halfway in log w
+    ws = [graded_meta_prior(e, p) for e in np.linspace(0.0, 0.06, 61)]
+    assert all(a > b for a, b in zip(ws, ws[1:]))  # strictly decreasing with E_r
+    assert math.isclose(ws[0], p.w_high, rel_tol=0.1) and math.isclose(ws[-1], p.w_low, rel_tol=0.05)
+    reg = MetaPriorRegulator(p, policy="graded", seed=0)
+    assert reg.w == p.w_high and reg.regime == "high"
+    assert math.isclose(reg.update(mid + 0.01), graded_meta_prior(mid + 0.01, p))
+    assert reg.regime == "low" and reg.w < regime_threshold(p)

@@ -13,8 +13,8 @@ def regime_summary(run) -> dict:
     """Means of the metrics per regime over all steps of an ``analysis.inputs.Run``, the
     low-w fraction and the switch count."""
     s = run.log.steps
-    high = high_w(s["w"], run.w_high)
-    out = {"low_fraction": float(np.mean(~high)), "switches": len(transition_steps(s["w"])), "steps": len(high)}
+    high = high_w(s["w"], run.w_high, run.w_low)
+    out = {"low_fraction": float(np.mean(~high)), "switches": len(transition_steps(high)), "steps": len(high)}
     for name, mask in (("high", high), ("low", ~high)):
         out[name] = {f: float(np.nanmean(s[f][mask])) if mask.any() else float("nan") for f in SUMMARY_FIELDS}
         out[name]["n"] = int(mask.sum())

@@ -16,7 +16,7 @@ from torobo_sim.analysis.report import fmt_ci
 from torobo_sim.fileio import atomic_write
 
 HIGH_COLOUR, LOW_COLOUR = "#2ca02c", "#ff7f0e"  # high-w green, low-w orange
-POLICY_COLOURS = {"adaptive": "#1f77b4", "fixed-high": HIGH_COLOUR, "fixed-low": LOW_COLOUR}
+POLICY_COLOURS = {"adaptive": "#1f77b4", "fixed-high": HIGH_COLOUR, "fixed-low": LOW_COLOUR, "graded": "#9467bd"}
 DPI = 110
 
 
@@ -43,7 +43,7 @@ def timeseries_figure(run, path: Path, joints: bool = False) -> Path:
     against the predicted (dashed) joint angles."""
     s = run.log.steps
     t = s["step"]
-    high = samples.high_w(s["w"], run.w_high)
+    high = samples.high_w(s["w"], run.w_high, run.w_low)
     free = np.asarray(s["phase"]) == "free"
     reg = run.log.run.get("regulation", {})
     fig = Figure(figsize=(11, 9.5 if joints else 7))

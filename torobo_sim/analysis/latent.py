@@ -54,8 +54,8 @@ def kpca_group(runs, group, seed: int = SEED) -> dict | None:
     model, chosen = pick_runs(runs, group)
     if not chosen:
         return None
-    masks = [samples.summary_mask(r.task, r.log.steps["phase"], r.log.steps["w"]) for r in chosen]
-    highs = [samples.high_w(r.log.steps["w"], r.w_high) for r in chosen]
+    highs = [samples.high_w(r.log.steps["w"], r.w_high, r.w_low) for r in chosen]
+    masks = [samples.summary_mask(r.task, r.log.steps["phase"], h) for r, h in zip(chosen, highs)]
     states = [_states_rows(r) for r in chosen]
     outputs = [np.asarray(r.log.steps[OUTPUT_FIELD], dtype=float) for r in chosen]
     result = {"model": model, "files": [str(r.path) for r in chosen], "tasks": [r.task for r in chosen],

@@ -27,7 +27,7 @@ LABELS = {
 # (lower reconstruction error, higher KL, lower prediction error, lower excess torque).
 EXPECTED_SIGN = {"recon_error": +1, "recon_error_avg": +1, "kl_l1": -1, "kl_l2": -1,
                  "pred_error": +1, "excess_torque": +1}
-POLICIES = ("adaptive", "fixed-high", "fixed-low")
+POLICIES = ("adaptive", "fixed-high", "fixed-low")  # the full design; other policies (graded) are extra
 ADAPTIVE = "adaptive"
 
 
@@ -36,10 +36,11 @@ def run_summary(run: Run) -> dict:
     regime and metric (NaNs, e.g. a missing last pred_error, are not samples), and the
     number of meta-prior transitions in the whole run and within the summary period."""
     s = run.log.steps
-    keep = samples.summary_mask(run.task, s["phase"], s["w"])
-    high = samples.high_w(s["w"], run.w_high)
-    out = {"file": str(run.path), "steps": int(len(s["w"])), "n_transitions": int(len(samples.transition_steps(s["w"]))),
-           "n_transitions_interaction": int(np.sum(np.asarray(s["phase"])[samples.transition_steps(s["w"])] == "interaction")),
+    high = samples.high_w(s["w"], run.w_high, run.w_low)
+    keep = samples.summary_mask(run.task, s["phase"], high)
+    switches = samples.transition_steps(high)
+    out = {"file": str(run.path), "steps": int(len(s["w"])), "n_transitions": int(len(switches)),
+           "n_transitions_interaction": int(np.sum(np.asarray(s["phase"])[switches] == "interaction")),
            "n_summary_samples": int(keep.sum())}
     for regime, mask in (("high", keep & high), ("low", keep & ~high)):
         r = {"n_samples": int(mask.sum())}
@@ -92,13 +93,14 @@ def regime_effects(per_model: dict) -> dict:
 
 
 def policy_effects(by_policy: dict) -> dict:
-    """For one task: adaptive against each fixed policy, on the pooled summary samples of
-    each run. Per metric: across-model mean/CI of both policies and the paired
+    """For one task: adaptive against each other policy present (the fixed ones first), on
+    the pooled summary samples of each run. Per metric: across-model mean/CI of both policies and the paired
     adaptive-minus-fixed difference (models present under both policies)."""
     out = {}
     if ADAPTIVE not in by_policy:
         return out
-    for other in (p for p in POLICIES if p != ADAPTIVE and p in by_policy):
+    others = [p for p in POLICIES if p != ADAPTIVE and p in by_policy] + sorted(set(by_policy) - set(POLICIES))
+    for other in others:
         models = sorted(set(by_policy[ADAPTIVE]) & set(by_policy[other]))
         if not models:
             continue

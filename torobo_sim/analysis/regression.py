@@ -42,8 +42,8 @@ def regression_metrics(run: Run) -> dict:
     high-minus-low difference, excess torque over all interaction steps, the number of
     meta-prior switches, and the reconstruction error per regime."""
     s = run.log.steps
-    keep = samples.summary_mask(run.task, s["phase"], s["w"])
-    high = samples.high_w(s["w"], run.w_high)
+    high = samples.high_w(s["w"], run.w_high, run.w_low)
+    keep = samples.summary_mask(run.task, s["phase"], high)
     tq, rec = np.asarray(s["excess_torque"], float), np.asarray(s["recon_error"], float)
     hi, lo = _mean(tq[keep & high]), _mean(tq[keep & ~high])
     return {
@@ -51,7 +51,7 @@ def regression_metrics(run: Run) -> dict:
         "excess_torque_low": lo,
         "excess_torque_diff": None if hi is None or lo is None else hi - lo,
         "excess_torque_interaction": _mean(tq[np.asarray(s["phase"]) == "interaction"]),
-        "switches": int(len(samples.transition_steps(s["w"]))),
+        "switches": int(len(samples.transition_steps(high))),
         "recon_error_high": _mean(rec[keep & high]),
         "recon_error_low": _mean(rec[keep & ~high]),
         "n_high": int((keep & high).sum()),

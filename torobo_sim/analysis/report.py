@@ -101,13 +101,13 @@ def policy_statement(task: str, comparison: dict) -> str:
 
 def rules_text() -> list[str]:
     return [
-        "- Regime of a step: high-w where the active meta-prior w equals the run's w_H, else low-w.",
+        "- Regime of a step: high-w where the active meta-prior w >= sqrt(w_H·w_L) (for two-valued policies: w = w_H), else low-w.",
         f"- Summary samples, {', '.join(samples.STRUCTURED_TASKS)}: interaction steps only (phase = 'interaction'), "
         f"without the first {samples.SETTLE_STEPS} steps under each new meta-prior (steps t0 .. t0+{samples.SETTLE_STEPS - 1} "
-        "after a transition at t0, where w_t0 ≠ w_t0−1). Task 3: every step. NaN values (pred_error of the last step) are not samples.",
+        "after a regime transition at t0). Task 3: every step. NaN values (pred_error of the last step) are not samples.",
         "- Within a run, each metric is averaged over its summary samples per regime (one value per model and regime; time steps are not replicates).",
         "- Across models: mean and 95% Student-t CI, mean ± t(0.975, n−1)·s/√n; regime effect: the paired high − low difference per model, its mean and CI.",
-        "- Policies: each run's metric averaged over all its summary samples (both regimes); paired adaptive − fixed difference per model.",
+        "- Policies: each run's metric averaged over all its summary samples (both regimes); paired adaptive − other-policy difference per model.",
     ]
 
 
@@ -136,7 +136,7 @@ def render(result: dict, title: str = "Analysis report") -> str:
             L += [f"| {m} | {fmt_ci(e[m]['high'])} | {fmt_ci(e[m]['low'])} |" for m in METRICS] + [""]
         comp = result["policy_comparison"].get(task)
         if comp:
-            L += ["### Adaptive against fixed policies", ""] + policy_table(comp) + ["", policy_statement(task, comp), ""]
+            L += ["### Adaptive against the other policies", ""] + policy_table(comp) + ["", policy_statement(task, comp), ""]
         L += ["### Figures", ""]
         L += [f"![{task} {kind}]({figs[task][kind]})" for kind in ("timeseries", "regimes", "policies") if kind in figs.get(task, {})]
         L += [""]

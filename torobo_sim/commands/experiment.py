@@ -1,12 +1,13 @@
 """``torobo-sim experiment TASK [--models GLOB] [--policies a,b,c] --out DIR``."""
 
-from torobo_sim.runner.closed_loop import POLICIES
+from torobo_sim.runner.closed_loop import POLICIES, STUDY_POLICIES
 
 
 def configure(p):
     p.add_argument("task", help="task name (task1, task2, task3) or a task .toml file")
     p.add_argument("--models", help="checkpoint glob (default: models/<task data>_seed*.pt)")
-    p.add_argument("--policies", default=",".join(POLICIES), help="comma-separated policies")
+    p.add_argument("--policies", default=",".join(STUDY_POLICIES),
+                   help=f"comma-separated, of {', '.join(POLICIES)} (default: {', '.join(STUDY_POLICIES)})")
     p.add_argument("--out", required=True, help="output folder for the MCAP logs")
     p.add_argument("--seed", type=int, default=0, help="run seed, the same for every run")
     p.add_argument("--steps", type=int, help="network steps per run (default: the whole task)")

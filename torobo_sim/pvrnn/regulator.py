@@ -7,7 +7,9 @@ decides the meta-prior of the NEXT step (same value on both layers):
     P(w_{t+1} = w_L | w_t = w_H) = sigmoid( (E_r(t) - Thr_H) / Temp )
 
 One transition is sampled per step from a seeded numpy Generator. Policies: ``adaptive``
-(the rule above), ``fixed-high`` and ``fixed-low`` (baselines, w never changes).
+(the rule above), ``fixed-high`` and ``fixed-low`` (baselines, w never changes), and
+``graded`` (beyond the study: a continuum of w between w_L and w_H, see
+``graded_meta_prior``).
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ import numpy as np
 
 from torobo_sim.errors import UserError
 
-POLICIES = ("adaptive", "fixed-high", "fixed-low")
+POLICIES = ("adaptive", "fixed-high", "fixed-low", "graded")
 
 
 @dataclass(frozen=True)
@@ -60,6 +62,22 @@ def p_high_to_low(e_r: float, p: RegulationParams) -> float:
     return sigmoid((e_r - p.thr_high) / p.temp)
 
 
+def graded_meta_prior(e_r: float, p: RegulationParams) -> float:
+    """Graded policy, deterministic and without hysteresis (method.md section 8, "a continuum"):
+
+        log w_{t+1} = log w_L + (log w_H - log w_L) * sigmoid( (Thr_M - E_r(t)) / Temp ),
+        Thr_M = (Thr_L + Thr_H) / 2
+
+    w moves smoothly in log space from w_H (E_r well below Thr_M) to w_L (well above)."""
+    s = sigmoid((0.5 * (p.thr_low + p.thr_high) - e_r) / p.temp)
+    return math.exp(math.log(p.w_low) + (math.log(p.w_high) - math.log(p.w_low)) * s)
+
+
+def regime_threshold(p: RegulationParams) -> float:
+    """The w that separates the high-w from the low-w regime: sqrt(w_H * w_L)."""
+    return math.sqrt(p.w_high * p.w_low)
+
+
 class MetaPriorRegulator:
     """``.w`` is the meta-prior for the current step; ``.update(E_r)`` returns the next step's."""
 
@@ -74,10 +92,11 @@ class MetaPriorRegulator:
             self.high = False
         else:
             self.high = params.w_initial == "high"
+        self._w = params.w_high if self.high else params.w_low
 
     @property
     def w(self) -> float:
-        return self.params.w_high if self.high else self.params.w_low
+        return self._w
 
     @property
     def regime(self) -> str:
@@ -94,4 +113,8 @@ class MetaPriorRegulator:
                     self.high = False
             elif u < p_low_to_high(e_r, self.params):
                 self.high = True
+            self._w = self.params.w_high if self.high else self.params.w_low
+        elif self.policy == "graded":
+            self._w = graded_meta_prior(e_r, self.params)
+            self.high = self._w >= regime_threshold(self.params)
         return self.w

@@ -12,9 +12,10 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from torobo_sim.analysis.samples import high_w
 from torobo_sim.errors import UserError
-from torobo_sim.logs.reader import read_run, read_transforms
 from torobo_sim.fileio import check_output_path
+from torobo_sim.logs.reader import read_run, read_transforms
 from torobo_sim.replay.geometry import body_archetypes, logged_geoms
 
 APP_ID = "torobo_sim_replay"
@@ -43,8 +44,8 @@ def blueprint() -> rrb.Blueprint:
         column_shares=[3, 2]))
 
 
-def _regime_colours(w: np.ndarray, w_high: float) -> np.ndarray:
-    high = np.isclose(w, w_high, rtol=1e-9, atol=0.0)
+def _regime_colours(w: np.ndarray, w_high: float, w_low: float | None) -> np.ndarray:
+    high = high_w(w, w_high, w_low)
     return np.where(high[:, None], np.array(HIGH_RGB, np.uint8), np.array(LOW_RGB, np.uint8)).astype(np.uint8)
 
 
@@ -58,8 +59,9 @@ def log_run(rec: rr.RecordingStream, path) -> dict:
     step_col = rr.TimeColumn("step", sequence=steps)
     time_col = rr.TimeColumn("sim_time", duration=times)
     meta = log.run
-    w_high = float(meta.get("regulation", {}).get("w_high", np.max(s["w"])))
-    colours = _regime_colours(np.asarray(s["w"], float), w_high)
+    reg = meta.get("regulation", {})
+    w_high = float(reg.get("w_high", np.max(s["w"])))
+    colours = _regime_colours(np.asarray(s["w"], float), w_high, reg.get("w_low"))
     info = {"steps": n, "bodies": 0, "geoms": 0, "series": [], "arrows": False}
 
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)

@@ -27,10 +27,11 @@ from torobo_sim import __version__, paths
 from torobo_sim.errors import UserError
 from torobo_sim.fileio import check_output_path, sha256_file
 from torobo_sim.logs.writer import RunLogWriter
+from torobo_sim.pvrnn.regulator import POLICIES
+
+STUDY_POLICIES = ("adaptive", "fixed-high", "fixed-low")  # what `experiment` runs unless told
 from torobo_sim.robot.joints import denormalise, normalise
 from torobo_sim.runner.sensors import JointSensors
-
-POLICIES = ("adaptive", "fixed-high", "fixed-low")
 
 
 def resolve_task(task: str | Path) -> Path:
@@ -169,10 +170,10 @@ def run_episode(task, model_path, policy: str = "adaptive", seed: int = 0, steps
                         progress(done, total)
                 if t == total or stop.stopped:
                     break
-                w_t = regulator.w
+                w_t, regime_t = regulator.w, regulator.regime
                 res = er.step(x_t, w_t)
-                w_next = regulator.update(res.recon_error_avg)
-                switches += int(w_next != w_t)
+                regulator.update(res.recon_error_avg)  # the w of step t + 1
+                switches += int(regulator.regime != regime_t)
                 x_pred = np.asarray(res.prediction[0], dtype=float)
                 q_target = denormalise(x_pred)
                 phase, primitive = sim.schedule(t)

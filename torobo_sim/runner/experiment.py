@@ -10,7 +10,7 @@ from pathlib import Path
 from torobo_sim import paths
 from torobo_sim.errors import UserError
 from torobo_sim.fileio import check_output_path
-from torobo_sim.runner.closed_loop import POLICIES, resolve_task, split_overrides
+from torobo_sim.runner.closed_loop import POLICIES, STUDY_POLICIES, resolve_task, split_overrides
 
 
 def plan_runs(task, models_glob: str | None, policies, out_dir, force: bool = False, overrides=None):
@@ -51,7 +51,7 @@ def _run_job(task, model, policy, out, seed, steps, force, overrides, position):
     return model, policy, res
 
 
-def run_experiment(task, models_glob=None, policies=POLICIES, out_dir="runs", seed=0, steps=None,
+def run_experiment(task, models_glob=None, policies=STUDY_POLICIES, out_dir="runs", seed=0, steps=None,
                    jobs=None, force=False, overrides=None):
     """Run every (model, policy) of ``task``; returns a list of (model, policy, EpisodeResult)."""
     from tqdm import tqdm
