@@ -213,3 +213,12 @@ def test_unknown_override_field_is_named(tmp_path):
              "--set", "regulation.thr_middle=0.1")
     assert r.returncode == 2 and "[regulation] has no field 'thr_middle'" in r.stderr
     assert "Traceback" not in r.stderr and not list(tmp_path.iterdir())
+
+
+def test_graded_policy_logs_a_continuum_and_counts_regime_switches(tmp_path):
+    res = run_episode("task1", MODEL, policy="graded", steps=150, out_path=tmp_path / "g.mcap")
+    w = read_run(res.path).steps["w"]
+    assert len(np.unique(np.round(w, 6))) > 20 and w.min() >= 0.01 - 1e-12 and w.max() <= 1.0
+    high = w >= np.sqrt(1.0 * 0.01)
+    logged = int(np.sum(high[1:] != high[:-1]))
+    assert res.switches in (logged, logged + 1)  # + the switch into the unlogged step 150
