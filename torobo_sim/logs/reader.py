@@ -10,13 +10,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
 from torobo_sim.errors import UserError
 from torobo_sim.logs import schema
-
 
 @dataclass
 class RunLog:
@@ -57,16 +55,20 @@ def _columns(messages, fields) -> dict:
 
 
 def iter_topic(path, topics):
-    """Decoded (topic, message) pairs of ``topics`` from ``path``, with file-naming errors."""
+    """Decoded (topic, message) pairs of ``topics`` from ``path`` (chunk CRCs checked).
+
+    Any failure of the reading stack on a corrupt, truncated or foreign file (mcap's own
+    errors, struct, zstd, protobuf decoding) becomes one UserError naming the file; the try
+    covers only the library's reading, not the caller's use of the messages."""
     path = Path(path)
     try:
         with open(path, "rb") as f:
-            reader = make_reader(f, decoder_factories=[DecoderFactory()])
+            reader = make_reader(f, validate_crcs=True, decoder_factories=[DecoderFactory()])
             for _schema, channel, _msg, decoded in reader.iter_decoded_messages(topics=topics):
                 yield channel.topic, decoded
     except FileNotFoundError:
         raise UserError(f"{path}: no such log file") from None
-    except (McapError, ValueError, EOFError, OSError, AssertionError) as e:
+    except Exception as e:  # noqa: BLE001 - whatever mcap/zstd/protobuf raise on a damaged file
         raise UserError(f"{path}: not a readable MCAP log ({type(e).__name__}: {str(e)[:120]})") from None
 
 
@@ -90,7 +92,7 @@ def read_run(path, states: bool = True) -> RunLog:
     try:
         with open(path, "rb") as f:
             metadata = {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
-    except (McapError, ValueError, EOFError, OSError, AssertionError) as e:
+    except Exception as e:  # noqa: BLE001 - as in iter_topic
         raise UserError(f"{path}: unreadable MCAP metadata ({type(e).__name__})") from None
     cols = _columns(steps, [n for n in schema.STEP_FIELD_NAMES if n in present])
     lat = _columns(latents, [f[0] for f in schema.STATES_FIELDS]) if latents else {}
