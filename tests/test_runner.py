@@ -222,3 +222,13 @@ def test_graded_policy_logs_a_continuum_and_counts_regime_switches(tmp_path):
     high = w >= np.sqrt(1.0 * 0.01)
     logged = int(np.sum(high[1:] != high[:-1]))
     assert res.switches in (logged, logged + 1)  # + the switch into the unlogged step 150
+
+
+@pytest.mark.parametrize("setting, match", [("human.stiffness=abc", "expected type float"),
+                                            ("inference.iterations=2.5", "expected type int"),
+                                            ("sensor.noise_std=abc", "expected a number"),
+                                            ("sensor.stuck_joint=1.5", "expected an integer")])
+def test_override_of_the_wrong_type_is_named(tmp_path, setting, match):
+    r = _cli("run", "task1", "--model", str(MODEL), "--steps", "3", "--out", str(tmp_path / "x.mcap"), "--set", setting)
+    assert r.returncode == 2 and match in r.stderr and "Traceback" not in r.stderr
+    assert not list(tmp_path.iterdir())

@@ -198,6 +198,8 @@ def train(data: str, seed: int, out, epochs: int | None = None, schedule: str = 
 
         init_model, _ = load_model(init)
     chunk_len, default_epochs = SCHEDULES[schedule]
+    if epochs is not None and int(epochs) <= 0:
+        raise UserError(f"--epochs {epochs}: must be a positive integer")
     epochs = int(epochs or default_epochs)
     x, mask, info = load_data(data, data_dir)
     dh = data_hash(x, mask)

@@ -74,7 +74,7 @@ def apply_overrides(protocol, overrides: dict | None):
         if name not in current:
             raise UserError(f"override {key!r}: [{section}] has no field {name!r} "
                             f"(expected one of {', '.join(sorted(current))})")
-        sections.setdefault(section, dict(current))[name] = value
+        sections.setdefault(section, dict(current))[name] = _same_type(key, current[name], value)
     return dataclasses.replace(protocol, **sections)
 
 
@@ -93,6 +93,22 @@ def split_overrides(protocol, overrides: dict):
         raise UserError(f"override controller.{bad[0]}: expected one of {', '.join(CONTROLLER_OPTIONS)}")
     JointSensors.from_options(0, runner["sensor"])  # validates
     return apply_overrides(protocol, task_file), runner["controller"], runner["sensor"]
+
+
+def _same_type(key: str, current, value):
+    """``value`` as the type of the task file's ``current`` value (an int is a valid float)."""
+    numeric = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if isinstance(current, bool) or isinstance(current, str):
+        ok = type(value) is type(current)
+    elif isinstance(current, int):
+        ok = numeric and float(value).is_integer()
+        value = int(value) if ok else value
+    else:
+        ok = numeric
+        value = float(value) if ok else value
+    if not ok:
+        raise UserError(f"override {key}={value!r}: expected type {type(current).__name__}, like {current!r}")
+    return value
 
 
 def run_episode(task, model_path, policy: str = "adaptive", seed: int = 0, steps: int | None = None,

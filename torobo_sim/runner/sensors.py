@@ -43,7 +43,14 @@ class JointSensors:
         unknown = sorted(set(options) - set(SENSOR_OPTIONS))
         if unknown:
             raise UserError(f"override sensor.{unknown[0]}: expected one of {', '.join(SENSOR_OPTIONS)}")
-        return cls(seed, **options)
+        kinds = {"noise_std": float, "dropout": float, "stuck_joint": int, "stuck_from": int}
+        typed = {}
+        for key, value in options.items():
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or (
+                    kinds[key] is int and not float(value).is_integer()):
+                raise UserError(f"override sensor.{key}={value!r}: expected a{'n integer' if kinds[key] is int else ' number'}")
+            typed[key] = kinds[key](value)
+        return cls(seed, **typed)
 
     @property
     def ideal(self) -> bool:
