@@ -1,29 +1,24 @@
 """``torobo-sim experiment TASK [--models GLOB] [--policies a,b,c] --out DIR``."""
 
+from torobo_sim.commands.run import add_episode_arguments
 from torobo_sim.runner.closed_loop import POLICIES, STUDY_POLICIES
 
 
 def configure(p):
-    p.add_argument("task", help="task name (task1, task2, task3) or a task .toml file")
+    add_episode_arguments(p, out_help="output folder for the MCAP logs (the same seed and --set for every run)")
     p.add_argument("--models", help="checkpoint glob (default: models/<task data>_seed*.pt)")
     p.add_argument("--policies", default=",".join(STUDY_POLICIES),
                    help=f"comma-separated, of {', '.join(POLICIES)} (default: {', '.join(STUDY_POLICIES)})")
-    p.add_argument("--out", required=True, help="output folder for the MCAP logs")
-    p.add_argument("--seed", type=int, default=0, help="run seed, the same for every run")
-    p.add_argument("--steps", type=int, help="network steps per run (default: the whole task)")
     p.add_argument("--jobs", type=int, help="parallel processes (default: all cores)")
-    p.add_argument("--force", action="store_true", help="overwrite existing logs")
-    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   help="override a task-file value for every run, e.g. sensor.noise_std=0.05")
 
 
 def run(args):
     from pathlib import Path
 
+    from torobo_sim.analysis.episode import regime_summary
     from torobo_sim.analysis.inputs import load_run
     from torobo_sim.commands.run import parse_overrides
     from torobo_sim.runner.experiment import run_experiment
-    from torobo_sim.analysis.episode import regime_summary
 
     policies = [p.strip() for p in args.policies.split(",") if p.strip()]
     results = run_experiment(args.task, args.models, policies, args.out, seed=args.seed, steps=args.steps,

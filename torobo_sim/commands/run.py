@@ -3,16 +3,21 @@
 from torobo_sim.runner.closed_loop import POLICIES
 
 
-def configure(p):
+def add_episode_arguments(p, out_help: str) -> None:
+    """The options ``run`` and ``experiment`` share: task, --seed, --steps, --out, --force, --set."""
     p.add_argument("task", help="task name (task1, task2, task3) or a task .toml file")
+    p.add_argument("--seed", type=int, default=0, help="run seed (regulator, inference, human, sensors)")
+    p.add_argument("--steps", type=int, help="network steps per run (default: the whole task)")
+    p.add_argument("--out", required=True, help=out_help)
+    p.add_argument("--force", action="store_true", help="overwrite existing logs")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override a task-file value, e.g. human.stiffness=800 or sensor.noise_std=0.05")
+
+
+def configure(p):
+    add_episode_arguments(p, out_help="output MCAP log")
     p.add_argument("--model", required=True, help="PV-RNN checkpoint (.pt)")
     p.add_argument("--policy", default="adaptive", choices=POLICIES, help="meta-prior policy")
-    p.add_argument("--seed", type=int, default=0, help="run seed (regulator, inference, human)")
-    p.add_argument("--steps", type=int, help="number of network steps (default: the whole task)")
-    p.add_argument("--out", required=True, help="output MCAP log")
-    p.add_argument("--force", action="store_true", help="overwrite an existing log")
-    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   help="override a task-file value, e.g. human.stiffness=800")
 
 
 def parse_overrides(items):
