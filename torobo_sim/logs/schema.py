@@ -5,6 +5,12 @@ Channels of one run's MCAP file:
 - ``/torobo/step``   ``torobo_sim.StepRecord``: one message per network step (the metrics).
 - ``/torobo/states`` ``torobo_sim.LatentStates``: the PV-RNN's deterministic states per step.
 - ``/tf``            ``foxglove.FrameTransforms``: every link's pose in ``world`` per step.
+- ``/torobo/robot``  ``foxglove.SceneUpdate``: the robot's geoms, one entity per body attached
+  to its ``/tf`` frame (written once, at the first step).
+- ``/torobo/human_force`` ``foxglove.SceneUpdate``: the human's force at each wrist as an
+  arrow, coloured by regime, per step.
+- ``/torobo/joints`` ``foxglove.JointStates``: all 16 joints (angle, velocity, motor torque)
+  per step.
 
 Metadata record ``run``: config, task file, seeds, model checksums, package version.
 """
@@ -16,6 +22,9 @@ from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 STEP_TOPIC = "/torobo/step"
 STATES_TOPIC = "/torobo/states"
 TF_TOPIC = "/tf"
+ROBOT_SCENE_TOPIC = "/torobo/robot"
+HUMAN_FORCE_TOPIC = "/torobo/human_force"
+JOINTS_TOPIC = "/torobo/joints"
 RUN_METADATA = "run"
 
 F = descriptor_pb2.FieldDescriptorProto

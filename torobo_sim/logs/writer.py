@@ -13,7 +13,7 @@ from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from mcap_protobuf.writer import Writer
 
 from torobo_sim.fileio import check_output_path
-from torobo_sim.logs import schema
+from torobo_sim.logs import scene, schema
 
 
 def _ns(t: float) -> int:
@@ -62,6 +62,27 @@ class RunLogWriter:
             msg.transforms.append(tf)
         self._writer.write_message(schema.TF_TOPIC, msg, log_time=_ns(time), publish_time=_ns(time), sequence=step)
 
+    # --- Foxglove-native channels (logs/scene.py builds the messages) --------------------
+    def write_robot_scene(self, geoms: list[dict], time: float = 0.0) -> None:
+        """The robot's geoms as ``foxglove.SceneUpdate`` entities on the ``/tf`` frames (once)."""
+        self._writer.write_message(schema.ROBOT_SCENE_TOPIC, scene.robot_scene(geoms, time),
+                                   log_time=_ns(time), publish_time=_ns(time), sequence=0)
+
+    def write_human_force(self, step: int, time: float, hand_pos, force_vec, regime: str) -> None:
+        """The human's force at each wrist as arrows coloured by ``regime`` ('high'/'low')."""
+        self._writer.write_message(schema.HUMAN_FORCE_TOPIC, scene.force_arrows(hand_pos, force_vec, regime, time),
+                                   log_time=_ns(time), publish_time=_ns(time), sequence=step)
+
+    def write_joint_states(self, step: int, time: float, names, position, velocity=None, effort=None) -> None:
+        """All joints (``foxglove.JointStates``): angle, velocity, motor torque."""
+        self._writer.write_message(schema.JOINTS_TOPIC, scene.joint_states(names, time, position, velocity, effort),
+                                   log_time=_ns(time), publish_time=_ns(time), sequence=step)
+
+    def add_tap(self, tap) -> None:
+        """Also hand every message written from now on to ``tap(topic, message, log_time_ns)``
+        (a live stream of the log's own channels)."""
+        self._writer = _Tee(self._writer, tap)
+
     def add_metadata(self, name: str, data: dict) -> None:
         self._writer.add_metadata(name, {k: _as_text(v) for k, v in data.items()})
 
@@ -79,6 +100,20 @@ class RunLogWriter:
         if not self._file.closed:
             self._file.close()
         self._partial.unlink(missing_ok=True)
+
+
+class _Tee:
+    """An mcap-protobuf writer that passes each message on to a tap after writing it."""
+
+    def __init__(self, inner, tap):
+        self._inner, self._tap = inner, tap
+
+    def write_message(self, topic, message, log_time=None, publish_time=None, sequence=0):
+        self._inner.write_message(topic, message, log_time=log_time, publish_time=publish_time, sequence=sequence)
+        self._tap(topic, message, log_time)
+
+    def __getattr__(self, name):  # add_metadata, finish, ...
+        return getattr(self._inner, name)
 
 
 def _as_text(v) -> str:

@@ -113,12 +113,13 @@ def _same_type(key: str, current, value):
 
 def run_episode(task, model_path, policy: str = "adaptive", seed: int = 0, steps: int | None = None,
                 out_path=None, force: bool = False, overrides: dict | None = None,
-                progress=None, log_transforms: bool = True) -> EpisodeResult:
+                progress=None, log_transforms: bool = True, live=None) -> EpisodeResult:
     """Run one model through one task and log it to ``out_path`` (MCAP).
 
     Everything that can be checked is checked before the log is created; a simulator
     failure discards the partial log; SIGINT/SIGTERM end the run after the current step
     with a finished, valid log. ``progress`` is an optional callable(step, total).
+    ``live``: optional live sinks (``torobo_sim.live``), called once per step.
     """
     from torobo_sim.env.protocol import LESS_CONSTRAINED, load_protocol
     from torobo_sim.pvrnn.checkpoint import load_model
@@ -126,6 +127,7 @@ def run_episode(task, model_path, policy: str = "adaptive", seed: int = 0, steps
     from torobo_sim.pvrnn.regulator import MetaPriorRegulator, RegulationParams
     from torobo_sim.runner import environment
     from torobo_sim.runner.interrupt import StopFlag
+    from torobo_sim.live.sink import StepObservers, step_frame  # live hook
 
     if int(seed) < 0:
         raise UserError(f"--seed {seed}: must be a non-negative integer")
@@ -172,7 +174,9 @@ def run_episode(task, model_path, policy: str = "adaptive", seed: int = 0, steps
     pending = None
     done = 0
     switches = 0
+    observers = None  # live hook
     try:
+        observers = StepObservers(writer, metadata, sim.geometry(), live)  # live hook: log scene + live sinks
         with StopFlag() as stop:
             obs = sim.reset()
             for t in range(total + 1):
@@ -205,6 +209,7 @@ def run_episode(task, model_path, policy: str = "adaptive", seed: int = 0, steps
                 writer.write_states(t, obs.time, w_t, res.d_l1, res.d_l2)
                 if log_transforms:
                     writer.write_transforms(t, obs.time, *sim.link_poses())
+                observers.step(step_frame(pending, res, sim))  # live hook
                 obs = sim.step(q_target)
             interrupted = stop.stopped
             if interrupted:
@@ -212,6 +217,9 @@ def run_episode(task, model_path, policy: str = "adaptive", seed: int = 0, steps
     except BaseException:
         writer.discard()
         raise
+    finally:
+        if observers is not None:  # live hook
+            observers.close()
     writer.close()
     return EpisodeResult(path=out_path, steps=done, interrupted=interrupted,
                          wall_s=time.perf_counter() - t0, switches=switches)

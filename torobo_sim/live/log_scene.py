@@ -1,0 +1,33 @@
+"""The run log's Foxglove-native channels, written step by step: the robot's geometry as a
+SceneUpdate on the ``/tf`` frames (once, at the first step), the human's force as arrows
+coloured by regime, and all 16 joints (``RunLogWriter.write_robot_scene``,
+``write_human_force``, ``write_joint_states``)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from torobo_sim.live.sink import StepFrame, regime, regime_split
+from torobo_sim.robot.joints import ALL_JOINTS
+
+
+class LogScene:
+    """A sink that writes into the run's own log (always the first observer)."""
+
+    def open(self, writer, metadata: dict, geometry: list[dict]) -> None:
+        self.writer, self.geometry = writer, geometry
+        self.split = regime_split(metadata["regulation"])
+        self._scene_written = False
+
+    def step(self, frame: StepFrame) -> None:
+        r = frame.record
+        if not self._scene_written:
+            self.writer.write_robot_scene(self.geometry, frame.time)
+            self._scene_written = True
+        self.writer.write_human_force(frame.step, frame.time, np.reshape(r["hand_pos"], (2, 3)),
+                                      np.reshape(r["human_force_vec"], (2, 3)), regime(frame.w, self.split))
+        self.writer.write_joint_states(frame.step, frame.time, ALL_JOINTS, frame.joint_pos,
+                                       frame.joint_vel, frame.joint_effort)
+
+    def close(self) -> None:
+        pass
