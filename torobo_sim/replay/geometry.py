@@ -8,6 +8,8 @@ import json
 import numpy as np
 import rerun as rr
 
+from torobo_sim.logs.scene import rotate
+
 GEOMETRY_METADATA = "geometry"
 DRAWN_TYPES = ("sphere", "ellipsoid", "box", "capsule", "cylinder")
 
@@ -26,14 +28,6 @@ def xyzw(quat_wxyz) -> np.ndarray:
     """MuJoCo's w, x, y, z quaternion(s) in rerun's x, y, z, w order."""
     q = np.asarray(quat_wxyz, dtype=float)
     return q[..., [1, 2, 3, 0]]
-
-
-def rotate(quat_wxyz, v) -> np.ndarray:
-    """Rotate vector v by the unit quaternion q (w, x, y, z): v' = q v q*."""
-    w, x, y, z = np.asarray(quat_wxyz, dtype=float)
-    u = np.array([x, y, z])
-    v = np.asarray(v, dtype=float)
-    return v + 2.0 * np.cross(u, np.cross(u, v) + w * v)
 
 
 def _colour(g) -> list[int]:
