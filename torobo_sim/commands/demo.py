@@ -14,6 +14,9 @@ def configure(p):
     p.add_argument("--seed", type=int, default=0, help="run seed")
     p.add_argument("--out", default="runs/demo", help="output folder (default runs/demo)")
     p.add_argument("--force", action="store_true", help="overwrite an earlier demo's files")
+    from torobo_sim.commands._live import add_live_arguments
+
+    add_live_arguments(p)
 
 
 def run(args):
@@ -24,6 +27,7 @@ def run(args):
     from torobo_sim.analysis.episode import format_regime_table, regime_summary
     from torobo_sim.analysis.figures import timeseries_figure
     from torobo_sim.analysis.inputs import load_run
+    from torobo_sim.commands._live import live_sinks
     from torobo_sim.commands._progress import step_progress
     from torobo_sim.fileio import check_output_path
     from torobo_sim.runner.closed_loop import run_episode
@@ -33,11 +37,12 @@ def run(args):
     log_path = check_output_path(out / "task1_demo.mcap", args.force)
     fig_path = check_output_path(out / "task1_demo.png", args.force)
     model = Path(args.model) if args.model else paths.MODELS_DIR / "pfsm_seed0.pt"
+    live = live_sinks(args)
     print(f"torobo-sim demo: Task 1, first {args.steps} steps, model {model}, adaptive meta-prior")
     t0 = time.perf_counter()
     with step_progress("task1") as progress:
         res = run_episode("task1", model, policy="adaptive", seed=args.seed, steps=args.steps,
-                          out_path=log_path, force=args.force, progress=progress)
+                          out_path=log_path, force=args.force, progress=progress, live=live)
     run = load_run(log_path, states=False)
     summary = regime_summary(run)
     timeseries_figure(run, fig_path, joints=True)

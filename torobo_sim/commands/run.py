@@ -1,5 +1,6 @@
 """``torobo-sim run TASK --model CKPT [--policy P] [--seed S] [--steps N] --out RUN.mcap``."""
 
+from torobo_sim.commands._live import add_live_arguments
 from torobo_sim.runner.closed_loop import POLICIES
 
 
@@ -18,6 +19,7 @@ def configure(p):
     add_episode_arguments(p, out_help="output MCAP log")
     p.add_argument("--model", required=True, help="PV-RNN checkpoint (.pt)")
     p.add_argument("--policy", default="adaptive", choices=POLICIES, help="meta-prior policy")
+    add_live_arguments(p)
 
 
 def parse_overrides(items):
@@ -38,13 +40,15 @@ def parse_overrides(items):
 
 
 def run(args):
+    from torobo_sim.commands._live import live_sinks
     from torobo_sim.commands._progress import step_progress
     from torobo_sim.runner.closed_loop import run_episode
 
+    live = live_sinks(args)
     with step_progress(f"{args.task} {args.policy}") as progress:
         res = run_episode(args.task, args.model, policy=args.policy, seed=args.seed, steps=args.steps,
                           out_path=args.out, force=args.force, overrides=parse_overrides(args.set),
-                          progress=progress)
+                          progress=progress, live=live)
     state = "interrupted after" if res.interrupted else "finished"
     print(f"{state} {res.steps} steps in {res.wall_s:.1f} s, {res.switches} meta-prior switches -> {res.path}")
     return 130 if res.interrupted else 0

@@ -1,0 +1,117 @@
+"""A live rerun stream of a run, with the entities of ``torobo-sim replay`` (the same
+functions of ``replay.recording`` send them): the robot posed per step, the wrist-force
+arrows, the metrics coloured by regime, observed against predicted joints.
+
+Steps are sent in small column batches (every ``batch_steps`` steps or ``flush_s`` seconds of
+wall time, whichever comes first), which keeps the cost per step low. ``pred_error`` is not
+streamed: it needs X_{t+1} (the finished log and ``replay`` have it).
+
+Modes: ``spawn`` a viewer (needs a display), ``connect`` to a running viewer's gRPC address,
+``web``: serve gRPC and a web viewer on 127.0.0.1, ``file``: write an .rrd (tests, benchmarks).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+
+import numpy as np
+
+from torobo_sim.errors import UserError
+
+MODES = ("spawn", "connect", "web", "file")
+DEFAULT_CONNECT = "rerun+http://127.0.0.1:9876/proxy"
+DEFAULT_WEB_PORT = 9090
+LIVE_SERIES = ("w", "recon_error_avg", "recon_error", "excess_torque", "kl_l1", "kl_l2")
+
+
+def has_display() -> bool:
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")) or sys.platform in ("darwin", "win32")
+
+
+class RerunSink:
+    def __init__(self, mode: str = "spawn", address: str | None = None, path=None,
+                 web_port: int = DEFAULT_WEB_PORT, batch_steps: int = 10, flush_s: float = 0.25, announce=None):
+        if mode not in MODES:
+            raise UserError(f"rerun live mode {mode!r}: expected one of {', '.join(MODES)}")
+        if mode == "spawn" and not has_display():
+            raise UserError("--live spawns a rerun viewer, which needs a display (none: DISPLAY is not set); "
+                            "use --connect ADDR, --web or --foxglove")
+        if mode == "file" and path is None:
+            raise UserError("rerun live mode 'file' needs a path")
+        self.mode, self.address, self.path, self.web_port = mode, address, path, int(web_port)
+        self.batch_steps, self.flush_s = max(1, int(batch_steps)), float(flush_s)
+        self.url = None
+        self.rec = None
+        self.announce = announce  # optional callable(line): told where the stream goes
+
+    # --- the sink interface ---------------------------------------------------------------
+    def open(self, writer, metadata: dict, geometry: list[dict]) -> None:
+        import rerun as rr
+
+        from torobo_sim.replay import recording
+
+        self._recording = recording
+        self.meta, self.geometry = metadata, geometry
+        reg = metadata.get("regulation", {})
+        self.w_high, self.w_low = float(reg.get("w_high", 1.0)), reg.get("w_low")
+        self.joints = recording.joint_labels(metadata, 4)
+        rec = rr.RecordingStream(recording.APP_ID)
+        try:
+            if self.mode == "spawn":
+                rec.spawn(connect=False)
+                rec.set_sinks(rr.GrpcSink(), default_blueprint=recording.blueprint())
+            elif self.mode == "connect":
+                rec.set_sinks(rr.GrpcSink(self.address or DEFAULT_CONNECT), default_blueprint=recording.blueprint())
+            elif self.mode == "web":
+                grpc = rec.serve_grpc(default_blueprint=recording.blueprint())
+                rr.serve_web_viewer(web_port=self.web_port, open_browser=False, connect_to=grpc)
+                self.url = f"http://127.0.0.1:{self.web_port}/?url={grpc}"
+            else:
+                rec.set_sinks(rr.FileSink(str(self.path)), default_blueprint=recording.blueprint())
+        except Exception as e:  # noqa: BLE001 - no viewer binary, port taken, bad address: one line
+            raise UserError(f"rerun live ({self.mode}): {type(e).__name__}: {str(e).splitlines()[0][:160]}") from None
+        self.rec = rec
+        where = {"spawn": "a rerun viewer it started", "connect": self.address or DEFAULT_CONNECT,
+                 "web": f"a web viewer: {self.url}", "file": str(self.path)}[self.mode]
+        if self.announce:
+            self.announce(f"rerun live: streaming to {where}")
+        self._frames, self._last_flush, self._x_pred_before = [], time.perf_counter(), None
+        self._names, self._drawn = None, False
+
+    def step(self, frame) -> None:
+        if self._names is None:  # the body names arrive with the first poses
+            self._names = list(frame.link_names)
+            n = self._recording.log_static(self.rec, self.meta, self.geometry, self._names, self.joints,
+                                           series=LIVE_SERIES, arrows=True)
+            self._drawn = n > 0
+        self._frames.append(frame)
+        if len(self._frames) >= self.batch_steps or time.perf_counter() - self._last_flush >= self.flush_s:
+            self._flush()
+
+    def _flush(self) -> None:
+        frames, self._frames = self._frames, []
+        self._last_flush = time.perf_counter()
+        if not frames:
+            return
+        rec, r = self.rec, self._recording
+        steps = np.array([f.step for f in frames], dtype=np.int64)
+        times = np.array([f.time for f in frames], dtype=float)
+        r.log_poses(rec, self._names, steps, times, np.stack([f.link_pos for f in frames]),
+                    np.stack([f.link_quat for f in frames]), drawn=self._drawn)
+        s = {name: np.array([f.record[name] for f in frames], dtype=float) for name in LIVE_SERIES}
+        for name in ("hand_pos", "human_force_vec", "x_obs", "x_pred"):
+            s[name] = np.stack([np.ravel(f.record[name]) for f in frames]).astype(float)
+        colours = r.regime_colours(s["w"], self.w_high, self.w_low)
+        r.log_steps(rec, steps, times, s, colours, self.joints, x_pred_before=self._x_pred_before)
+        self._x_pred_before = s["x_pred"][-1]
+
+    def close(self) -> None:
+        if self.rec is None:
+            return
+        self._flush()
+        self.rec.flush(timeout_sec=10.0)
+        if self.mode != "web":
+            self.rec.disconnect()
+        self.rec = None
