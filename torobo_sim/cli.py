@@ -24,7 +24,7 @@ COMMANDS = {
     "replay": ("replay", "turn an MCAP log into a rerun recording"),
     "baseline": ("baseline", "regenerate the excess-torque regression baseline"),
     "reproduce": ("reproduce", "write analysis/REPRODUCTION.md from the full experiments"),
-    "bench": ("bench", "benchmarks: sim, pvrnn, loop, analyze"),
+    "bench": ("bench", "benchmarks: sim, pvrnn, loop, analyze, live"),
 }
 
 

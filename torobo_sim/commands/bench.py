@@ -5,7 +5,7 @@ Every benchmark prints medians over repeats and ratios measured side by side in 
 
 import importlib
 
-SUITES = ("sim", "pvrnn", "loop", "analyze")
+SUITES = ("sim", "pvrnn", "loop", "analyze", "live")
 
 
 def configure(p):

@@ -2,8 +2,10 @@
 functions of ``replay.recording`` send them): the robot posed per step, the wrist-force
 arrows, the metrics coloured by regime, observed against predicted joints.
 
-Steps are sent in small column batches (every ``batch_steps`` steps or ``flush_s`` seconds of
-wall time, whichever comes first), which keeps the cost per step low. ``pred_error`` is not
+Steps are sent in column batches, every ``flush_s`` seconds of wall time (0.5 s: a few
+seconds of simulated time, as the loop runs faster than real time) or ``batch_steps`` steps,
+whichever comes first: rerun's cost is per call more than per row, so batching keeps the
+loop's slowdown small (``torobo-sim bench live``). ``pred_error`` is not
 streamed: it needs X_{t+1} (the finished log and ``replay`` have it).
 
 Modes: ``spawn`` a viewer (needs a display), ``connect`` to a running viewer's gRPC address,
@@ -32,7 +34,7 @@ def has_display() -> bool:
 
 class RerunSink:
     def __init__(self, mode: str = "spawn", address: str | None = None, path=None,
-                 web_port: int = DEFAULT_WEB_PORT, batch_steps: int = 10, flush_s: float = 0.25, announce=None):
+                 web_port: int = DEFAULT_WEB_PORT, batch_steps: int = 100, flush_s: float = 0.5, announce=None):
         if mode not in MODES:
             raise UserError(f"rerun live mode {mode!r}: expected one of {', '.join(MODES)}")
         if mode == "spawn" and not has_display():
