@@ -22,6 +22,7 @@ COMMANDS = {
     "demo": ("demo", "the main job: a short Task 1 run with a shipped model, summary and figure"),
     "analyze": ("analyze", "statistics, report and figures from MCAP logs"),
     "replay": ("replay", "turn an MCAP log into a rerun recording"),
+    "interact": ("interact", "be the human: pull the robot's arms in MuJoCo's viewer, the PV-RNN live, logged"),
     "baseline": ("baseline", "regenerate the excess-torque regression baseline"),
     "reproduce": ("reproduce", "write analysis/REPRODUCTION.md from the full experiments"),
     "bench": ("bench", "benchmarks: sim, pvrnn, loop, analyze, live"),

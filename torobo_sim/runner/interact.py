@@ -1,0 +1,448 @@
+"""Interactive mode: the person at MuJoCo's viewer is the human.
+
+MuJoCo's mouse perturbation is the guiding force: double-click an arm link to select it,
+then Ctrl + right-drag pulls it (Ctrl + left-drag twists it). The viewer keeps the drag in its
+``mjvPerturb``; the physics loop turns it into a force with MuJoCo's own
+``mjv_applyPerturbForce`` (the spring the viewer itself uses) at every physics step, on the
+selected arm body only, capped at the task's human ``max_force``. That force is the human
+force of the run: it moves the arm against the impedance controller, so the PV-RNN's
+observations leave its predictions, E_r rises, the regulator may drop w, and the excess
+torque rises. The PV-RNN, its error regression and the regulator run at the network rate
+(10 Hz of simulated time, paced to the wall clock), and w, E_r and the excess torque are
+drawn over the viewer (text and two figures).
+
+Data path, the same for the mouse and for the headless test:
+
+    viewer.perturb (edited by the mouse, or by a script through mjv_initPerturb /
+    mjv_movePerturb, as the viewer does)
+      -> ViewerLink (every ``SYNC_EVERY`` physics steps: copied under the viewer's lock,
+         viewer synced, time paced)
+      -> PerturbationHuman.physics_step (mjv_applyPerturbForce, cap, per-arm force)
+      -> the observation's human force -> the step record -> the MCAP log.
+
+The scripted human is off; ``scripted_hand=True`` keeps it as a second hand (the task's
+schedule), its force added to the person's.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import math
+import os
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from torobo_sim import __version__
+from torobo_sim.errors import UserError
+from torobo_sim.fileio import check_output_path, sha256_file
+
+SYNC_EVERY = 10  # physics steps between viewer syncs: 50 Hz at 500 Hz physics
+ARMS = ("left_arm/", "right_arm/")
+DEFAULT_MAX_STEPS = 36_000  # one hour at 10 Hz
+HISTORY = 100  # network steps shown in the viewer's figures
+VIEW_LOOKAT, VIEW_DISTANCE, VIEW_AZIMUTH, VIEW_ELEVATION = (0.3, 0.0, 0.85), 2.6, 141.0, -14.0
+
+
+def has_display() -> bool:
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+class PerturbationHuman:
+    """Stands in for ``ScriptedHuman`` in the physics loop (same interface: ``reset``,
+    ``set_intention``, ``physics_step``, ``force``, ``force_sum``, ``site_ids``, ``body_ids``).
+
+    ``pert`` is the perturbation in force now (an ``mjvPerturb``, set by ``ViewerLink``).
+    Per physics step: the robot's external forces are cleared, the second hand (if any)
+    applies its own, then ``mjv_applyPerturbForce`` gives the perturbation's wrench on the
+    selected body (force at the grab point and its moment about the body's centre of mass),
+    scaled down to at most ``max_force`` N, added to that body's ``xfrc_applied``. Its force
+    is counted as the human force of the arm the body belongs to (left, right); bodies that
+    are not arm links are not pushed. ``point_sum`` / ``pushed`` give the mean grab point."""
+
+    def __init__(self, model, data, max_force: float, second_hand=None, on_physics_step=None):
+        import mujoco
+
+        from torobo_sim.robot import model as rm
+
+        if not (math.isfinite(max_force) and max_force > 0):
+            raise UserError(f"--max-force {max_force}: must be a positive number of newtons")
+        self._mj = mujoco
+        self.model, self.data, self.max_force = model, data, float(max_force)
+        self.second_hand, self.on_physics_step = second_hand, on_physics_step
+        self.site_ids = np.array([model.site(s).id for s in rm.HAND_SITES])
+        self.body_ids = np.array([model.site_bodyid[i] for i in self.site_ids])
+        self.robot_bodies = rm.robot_body_ids(model)
+        self.arm_of = np.full(model.nbody, -1)
+        for b in range(model.nbody):
+            for side, prefix in enumerate(ARMS):
+                if model.body(b).name.startswith(prefix):
+                    self.arm_of[b] = side
+        self.pert = mujoco.MjvPerturb()
+        mujoco.mjv_defaultPerturb(self.pert)
+        self.force = np.zeros((2, 3))
+        self.force_sum = np.zeros((2, 3))  # summed over physics steps; the physics loop zeroes it
+        self.point_sum = np.zeros((2, 3))
+        self.pushed = np.zeros(2, dtype=int)
+        self.active = False
+
+    def reset(self) -> None:
+        self.force[:] = 0.0
+        self.data.xfrc_applied[self.robot_bodies] = 0.0
+        if self.second_hand is not None:
+            self.second_hand.reset()
+
+    def set_intention(self, x) -> None:
+        if self.second_hand is not None:
+            self.second_hand.set_intention(x)
+
+    def begin_network_step(self) -> None:
+        """Start counting a new network step's grab points."""
+        self.point_sum[:] = 0.0
+        self.pushed[:] = 0
+
+    def perturbation_wrench(self):
+        """(arm 0/1 or -1, wrench (6,) N and N*m, grab point (3,) world) of ``pert`` now."""
+        p, d = self.pert, self.data
+        sel = int(p.select)
+        if not p.active or sel <= 0 or sel >= self.model.nbody or self.arm_of[sel] < 0:
+            return -1, None, None
+        row = d.xfrc_applied[sel].copy()
+        d.xfrc_applied[sel] = 0.0
+        self._mj.mjv_applyPerturbForce(self.model, d, p)  # writes the perturbation into the row
+        wrench = d.xfrc_applied[sel].copy()
+        d.xfrc_applied[sel] = row
+        norm = float(np.linalg.norm(wrench[:3]))
+        if norm > self.max_force:
+            wrench *= self.max_force / norm
+        point = d.xpos[sel] + d.xmat[sel].reshape(3, 3) @ p.localpos
+        return int(self.arm_of[sel]), wrench, point
+
+    def physics_step(self, k: int) -> None:
+        if self.on_physics_step is not None:
+            self.on_physics_step(k)
+        d = self.data
+        d.xfrc_applied[self.robot_bodies] = 0.0
+        self.force[:] = 0.0
+        if self.second_hand is not None:
+            if k == 0:
+                self.second_hand.force_sum[:] = 0.0
+            self.second_hand.physics_step(k)
+            self.force += self.second_hand.force
+        arm, wrench, point = self.perturbation_wrench()
+        if arm >= 0:
+            d.xfrc_applied[int(self.pert.select)] += wrench
+            self.force[arm] += wrench[:3]
+            self.point_sum[arm] += point
+            self.pushed[arm] += 1
+        self.active = arm >= 0
+        self.force_sum += self.force
+
+
+class HeadlessViewer:
+    """The viewer's interface without a window (tests, scripts): a perturbation that a
+    script edits as the mouse does, a no-op sync, and the last overlay set."""
+
+    def __init__(self):
+        import mujoco
+
+        self.perturb = mujoco.MjvPerturb()
+        mujoco.mjv_defaultPerturb(self.perturb)
+        self.texts, self.figures = [], []
+        self.viewport = mujoco.MjrRect(0, 0, 1280, 800)
+        self.syncs = 0
+        self._running = True
+
+    def lock(self):
+        return contextlib.nullcontext()
+
+    def sync(self, state_only: bool = False) -> None:
+        self.syncs += 1
+
+    def is_running(self) -> bool:
+        return self._running
+
+    def set_texts(self, texts) -> None:
+        self.texts = texts
+
+    def set_figures(self, figures) -> None:
+        self.figures = figures
+
+    def close(self) -> None:
+        self._running = False
+
+
+class ViewerLink:
+    """Called by the physics loop at every physics step k; every ``SYNC_EVERY`` steps it
+    copies the viewer's perturbation into the human (under the viewer's lock), syncs the
+    viewer, and (``realtime``) sleeps so that simulated time keeps up with the wall clock
+    (never ahead of it; a loop that falls behind just runs slower)."""
+
+    def __init__(self, viewer, human: PerturbationHuman, data, realtime: bool = True):
+        self.viewer, self.human, self.data, self.realtime = viewer, human, data, realtime
+        self._t0_wall = self._t0_sim = None
+
+    def __call__(self, k: int) -> None:
+        if k % SYNC_EVERY:
+            return
+        with self.viewer.lock():
+            self.human.pert = copy.copy(self.viewer.perturb)
+        self.viewer.sync()
+        if self.realtime:
+            now, sim_t = time.perf_counter(), float(self.data.time)
+            if self._t0_wall is None:
+                self._t0_wall, self._t0_sim = now, sim_t
+            ahead = (sim_t - self._t0_sim) - (now - self._t0_wall)
+            if ahead > 0:
+                time.sleep(ahead)
+            elif ahead < -0.5:  # fell behind (slow step): re-anchor instead of racing to catch up
+                self._t0_wall, self._t0_sim = now, sim_t
+
+
+class Overlay:
+    """w, E_r, the excess torque and the force, as text and two figures over the viewer (the
+    E_r figure with the regulator's two thresholds)."""
+
+    def __init__(self, regulation: dict, split: float):
+        self.split = split
+        self.thresholds = (float(regulation["thr_low"]), float(regulation["thr_high"]))
+        self.er, self.tau = deque(maxlen=HISTORY), deque(maxlen=HISTORY)
+
+    @staticmethod
+    def _figure(title, lines, y_max):
+        """An mjvFigure of ``lines`` [(values, rgb, name)] over the last HISTORY steps; the y
+        range starts at [0, y_max] and extends to the data."""
+        import mujoco
+
+        fig = mujoco.MjvFigure()
+        mujoco.mjv_defaultFigure(fig)
+        fig.title = title
+        fig.flg_extend = 1
+        fig.flg_legend = 1
+        fig.gridsize = [2, 3]
+        fig.figurergba[:] = [0.1, 0.1, 0.1, 0.6]
+        fig.range[0] = [-(HISTORY - 1), 0]
+        fig.range[1] = [0, y_max]
+        fig.xlabel = "network steps"
+        for i, (values, rgb, name) in enumerate(lines):
+            n = len(values)
+            fig.linepnt[i] = n
+            fig.linergb[i] = rgb
+            fig.linename[i] = name
+            fig.linedata[i][: 2 * n: 2] = np.arange(n) - (n - 1)
+            fig.linedata[i][1: 2 * n: 2] = values
+        return fig
+
+    def update(self, viewer, record: dict, force_lr) -> None:
+        import mujoco
+
+        self.er.append(record["recon_error_avg"])
+        self.tau.append(record["excess_torque"])
+        regime = "high" if record["w"] >= self.split else "low"
+        names = "step\nmeta-prior w\nregime\nE_r\nexcess torque\nforce left / right"
+        values = (f"{record['step']}\n{record['w']:.3g}\n{regime}\n{record['recon_error_avg']:.4f}\n"
+                  f"{record['excess_torque']:.2f} N*m\n{force_lr[0]:.1f} / {force_lr[1]:.1f} N")
+        viewer.set_texts([(mujoco.mjtFontScale.mjFONTSCALE_150, mujoco.mjtGridPos.mjGRID_TOPLEFT, names, values)])
+        vp = viewer.viewport
+        if vp is None:
+            return
+        w, h = max(1, vp.width // 3), max(1, vp.height // 4)
+        left = vp.left + vp.width - w
+        er_rgb = [0.17, 0.63, 0.17] if regime == "high" else [1.0, 0.5, 0.05]
+        lo, hi = self.thresholds
+        n = len(self.er)
+        er = self._figure("E_r (green: high w, orange: low w)",
+                          [(list(self.er), er_rgb, "E_r"), ([lo] * n, [0.6, 0.6, 0.6], "Thr_L"),
+                           ([hi] * n, [0.9, 0.9, 0.9], "Thr_H")], 1.5 * hi)
+        tau = self._figure("excess torque (N*m)", [(list(self.tau), [0.3, 0.6, 1.0], "excess torque")], 5.0)
+        viewer.set_figures([(mujoco.MjrRect(left, vp.bottom + h, w, h), er), (mujoco.MjrRect(left, vp.bottom, w, h), tau)])
+
+
+@dataclass
+class InteractResult:
+    path: Path
+    steps: int
+    ended: str
+    wall_s: float
+    switches: int
+    max_force: float = 0.0
+    rows: list = field(default_factory=list)
+
+
+def launch_viewer(model, data):
+    """MuJoCo's passive viewer on the simulation's model and data; UserError without a display."""
+    if not has_display():
+        raise UserError("interact needs a display for MuJoCo's viewer (DISPLAY is not set); "
+                        "run it on a desktop or under xvfb-run")
+    import mujoco.viewer
+
+    try:
+        viewer = mujoco.viewer.launch_passive(model, data, show_left_ui=False, show_right_ui=False)
+    except Exception as e:  # noqa: BLE001 - no GLFW window: one line
+        raise UserError(f"cannot open MuJoCo's viewer on DISPLAY={os.environ.get('DISPLAY')}: {e}") from None
+    with viewer.lock():  # a free camera that starts where scene.xml's "arms" camera looks from
+        viewer.cam.lookat[:], viewer.cam.distance = VIEW_LOOKAT, VIEW_DISTANCE
+        viewer.cam.azimuth, viewer.cam.elevation = VIEW_AZIMUTH, VIEW_ELEVATION
+    return viewer
+
+
+def close_viewer(viewer) -> None:
+    """Close the viewer and wait for its thread, so the interpreter never exits under it."""
+    viewer.close()
+    for th in threading.enumerate():
+        if "_launch_internal" in th.name:
+            th.join(timeout=3.0)
+
+
+def run_interactive(task, model_path, out_path, policy: str = "adaptive", seed: int = 0, steps: int | None = None,
+                    force: bool = False, viewer=None, scripted_hand: bool = False, max_force: float | None = None,
+                    realtime: bool = True, on_step=None, keep_rows: bool = False) -> InteractResult:
+    """Run the PV-RNN live against the person's perturbations, logged to ``out_path``.
+
+    ``viewer``: an object with the viewer's interface (``HeadlessViewer`` in tests), or None
+    to open MuJoCo's viewer (needs a display). ``on_step(t, viewer, sim)``: called before each
+    network step's physics (a script that drags, as a person would). Ends after ``steps``
+    network steps (default one hour), when the viewer is closed, or on SIGINT/SIGTERM; the
+    log is finished with every completed step, also when the simulation diverges.
+    """
+    from torobo_sim.env.protocol import load_protocol
+    from torobo_sim.env.sim import SimulationDiverged
+    from torobo_sim.live.sink import StepObservers, regime_split, step_frame
+    from torobo_sim.logs.writer import RunLogWriter
+    from torobo_sim.pvrnn.checkpoint import load_model
+    from torobo_sim.pvrnn.inference import ErrorRegression
+    from torobo_sim.pvrnn.regulator import POLICIES, MetaPriorRegulator, RegulationParams
+    from torobo_sim.robot.joints import normalise
+    from torobo_sim.runner import environment
+    from torobo_sim.runner.closed_loop import prospective_prediction_error, resolve_task
+    from torobo_sim.runner.interrupt import StopFlag
+    from torobo_sim.runner.step import infer
+
+    if int(seed) < 0:
+        raise UserError(f"--seed {seed}: must be a non-negative integer")
+    if policy not in POLICIES:
+        raise UserError(f"unknown policy {policy!r}: expected one of {', '.join(POLICIES)}")
+    total = DEFAULT_MAX_STEPS if steps is None else int(steps)
+    if total <= 0:
+        raise UserError(f"--steps {steps}: must be positive")
+    task_file = resolve_task(task)
+    protocol = load_protocol(task_file)
+    model_path = Path(model_path)
+    model, meta = load_model(model_path)
+    if meta.get("data") != protocol.data:
+        raise UserError(f"{model_path}: checkpoint was trained on {meta.get('data')!r} data, "
+                        f"but {protocol.name} needs a model trained on {protocol.data!r}")
+    cap = float(protocol.human["max_force"] if max_force is None else max_force)
+    if not (math.isfinite(cap) and cap > 0):
+        raise UserError(f"--max-force {cap:g}: must be a positive number of newtons")
+    out_path = check_output_path(out_path, force)
+    own_viewer = viewer is None
+    if own_viewer and not has_display():
+        launch_viewer(None, None)  # raises the one-line error before anything is built
+
+    seeds = {"run": int(seed), "regulator": int(seed), "inference": int(seed) + 1,
+             "human": int(protocol.human.get("seed", 0)) + int(seed)}
+    sim = environment.make(protocol, seeds["human"])
+    m, d = sim.physics.model.ptr, sim.physics.data.ptr
+    human = PerturbationHuman(m, d, cap, second_hand=sim.task.human if scripted_hand else None)
+    sim.task.human = human  # the person replaces the scripted human (see the module docstring)
+    sim.physics.bind(sim.task.controller, human)
+    er = ErrorRegression(model, window=int(protocol.inference["window"]),
+                         iterations=int(protocol.inference["iterations"]),
+                         lr=float(protocol.inference["lr"]), seed=seeds["inference"])
+    regulator = MetaPriorRegulator(RegulationParams(**protocol.regulation), policy=policy, seed=seeds["regulator"])
+    metadata = {
+        "task": protocol.name, "task_file": task_file.read_text(), "task_path": str(task_file),
+        "model": model_path.stem, "model_path": str(model_path), "model_sha256": sha256_file(model_path),
+        "model_data": meta.get("data"), "policy": policy, "seed": int(seed), "seeds": seeds, "steps": total,
+        "regulation": protocol.regulation, "inference": protocol.inference,
+        "human": {"kind": "mouse perturbation (MuJoCo viewer)", "max_force": cap, "scripted_second_hand": bool(scripted_hand),
+                  **({"scripted": protocol.human} if scripted_hand else {})},
+        "mode": "interact", "overrides": {}, "version": __version__,
+        "network_hz": sim.network_hz, "physics_hz": sim.physics_hz, "observed_joints": list(sim.observed_joints),
+    }
+    writer = RunLogWriter(out_path, metadata, force=force)
+    writer.add_metadata("geometry", {"geoms": sim.geometry()})
+    split = regime_split(protocol.regulation)
+    overlay = Overlay(protocol.regulation, split)
+
+    t0 = time.perf_counter()
+    pending, done, switches, ended, rows = None, 0, 0, "steps", []
+    observers, points = None, None
+    try:
+        obs = sim.reset()
+        if own_viewer:
+            viewer = launch_viewer(m, d)
+        human.on_physics_step = ViewerLink(viewer, human, d, realtime=realtime)
+        observers = StepObservers(writer, metadata, sim.geometry(), ())
+        with StopFlag() as stop:
+            for t in range(total + 1):
+                x_t = normalise(obs.q)
+                if pending is not None:
+                    pending["pred_error"] = prospective_prediction_error(pending["x_pred"], x_t)
+                    writer.write_step(pending)
+                    if keep_rows:
+                        rows.append(pending)
+                    done += 1
+                if t == total:
+                    break
+                if stop.stopped or not viewer.is_running():
+                    ended = f"signal {stop.signal_name}" if stop.stopped else "viewer closed"
+                    break
+                inf = infer(er, regulator, x_t)
+                switches += int(inf.switched)
+                pending = _record(t, obs, x_t, inf, er.iterations, sim.schedule(t) if scripted_hand else None, points)
+                writer.write_states(t, obs.time, inf.w, inf.res.d_l1, inf.res.d_l2)
+                writer.write_transforms(t, obs.time, *sim.link_poses())
+                observers.step(step_frame(pending, inf.res, sim))
+                overlay.update(viewer, pending, np.linalg.norm(np.reshape(pending["human_force_vec"], (2, 3)), axis=1))
+                if on_step is not None:
+                    on_step(t, viewer, sim)
+                human.begin_network_step()
+                try:
+                    obs = sim.step(inf.q_target)
+                except SimulationDiverged as e:
+                    ended = f"diverged: {e}"
+                    break
+                points = _grab_points(human, obs)
+    except BaseException:
+        writer.discard()
+        raise
+    finally:
+        if observers is not None:
+            observers.close()
+        if own_viewer and viewer is not None:
+            close_viewer(viewer)
+    if ended != "steps":
+        writer.add_metadata("interrupted", {"ended": ended, "completed_steps": str(done)})
+    writer.close()
+    return InteractResult(path=out_path, steps=done, ended=ended, wall_s=time.perf_counter() - t0,
+                          switches=switches, max_force=cap, rows=rows)
+
+
+def _grab_points(human: PerturbationHuman, obs):
+    """(2, 3): per arm, the mean grab point of the person's drag over the network step just
+    simulated, or the wrist (the scripted hand's grasp site) where the arm was not dragged."""
+    points = np.array(obs.hand_pos, dtype=float).reshape(2, 3).copy()
+    for arm in range(2):
+        if human.pushed[arm]:
+            points[arm] = human.point_sum[arm] / human.pushed[arm]
+    return points
+
+
+def _record(t, obs, x_t, inf, iterations, schedule, points):
+    """Step t's record. Its force is the observation's: the mean over the physics steps that
+    led to X_t, drawn from where it acted (``points``, from ``_grab_points``). Phase
+    'interaction' while someone pushes (the person, or the scripted hand's ``schedule`` =
+    (phase, primitive) of step t where it is on), else 'free'."""
+    from torobo_sim.runner.step import step_record
+
+    pushed = bool(np.any(np.linalg.norm(np.reshape(obs.human_force_vec, (2, 3)), axis=1) > 1e-9))
+    phase, primitive = schedule if schedule is not None else ("free", "")
+    return step_record(t, obs, "interaction" if pushed else phase, primitive, obs.q, x_t, inf, iterations,
+                       hand_pos=obs.hand_pos if points is None else points)
