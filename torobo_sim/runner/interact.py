@@ -33,7 +33,7 @@ import os
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -271,14 +271,17 @@ class InteractResult:
     wall_s: float
     switches: int
     max_force: float = 0.0
-    rows: list = field(default_factory=list)
+
+
+def require_display() -> None:
+    if not has_display():
+        raise UserError("interact needs a display for MuJoCo's viewer (DISPLAY is not set); "
+                        "run it on a desktop or under xvfb-run")
 
 
 def launch_viewer(model, data):
     """MuJoCo's passive viewer on the simulation's model and data; UserError without a display."""
-    if not has_display():
-        raise UserError("interact needs a display for MuJoCo's viewer (DISPLAY is not set); "
-                        "run it on a desktop or under xvfb-run")
+    require_display()
     import mujoco.viewer
 
     try:
@@ -301,7 +304,7 @@ def close_viewer(viewer) -> None:
 
 def run_interactive(task, model_path, out_path, policy: str = "adaptive", seed: int = 0, steps: int | None = None,
                     force: bool = False, viewer=None, scripted_hand: bool = False, max_force: float | None = None,
-                    realtime: bool = True, on_step=None, keep_rows: bool = False) -> InteractResult:
+                    realtime: bool = True, on_step=None) -> InteractResult:
     """Run the PV-RNN live against the person's perturbations, logged to ``out_path``.
 
     ``viewer``: an object with the viewer's interface (``HeadlessViewer`` in tests), or None
@@ -310,40 +313,29 @@ def run_interactive(task, model_path, out_path, policy: str = "adaptive", seed: 
     network steps (default one hour), when the viewer is closed, or on SIGINT/SIGTERM; the
     log is finished with every completed step, also when the simulation diverges.
     """
-    from torobo_sim.env.protocol import load_protocol
     from torobo_sim.env.sim import SimulationDiverged
     from torobo_sim.live.sink import StepObservers, regime_split, step_frame
     from torobo_sim.logs.writer import RunLogWriter
-    from torobo_sim.pvrnn.checkpoint import load_model
-    from torobo_sim.pvrnn.inference import ErrorRegression
-    from torobo_sim.pvrnn.regulator import POLICIES, MetaPriorRegulator, RegulationParams
     from torobo_sim.robot.joints import normalise
     from torobo_sim.runner import environment
-    from torobo_sim.runner.closed_loop import prospective_prediction_error, resolve_task
+    from torobo_sim.runner.closed_loop import prospective_prediction_error
     from torobo_sim.runner.interrupt import StopFlag
+    from torobo_sim.runner.setup import check_policy_and_seed, inference_and_regulator, task_and_model
     from torobo_sim.runner.step import infer
 
-    if int(seed) < 0:
-        raise UserError(f"--seed {seed}: must be a non-negative integer")
-    if policy not in POLICIES:
-        raise UserError(f"unknown policy {policy!r}: expected one of {', '.join(POLICIES)}")
+    check_policy_and_seed(policy, seed)
     total = DEFAULT_MAX_STEPS if steps is None else int(steps)
     if total <= 0:
         raise UserError(f"--steps {steps}: must be positive")
-    task_file = resolve_task(task)
-    protocol = load_protocol(task_file)
+    task_file, protocol, model, meta = task_and_model(task, model_path)
     model_path = Path(model_path)
-    model, meta = load_model(model_path)
-    if meta.get("data") != protocol.data:
-        raise UserError(f"{model_path}: checkpoint was trained on {meta.get('data')!r} data, "
-                        f"but {protocol.name} needs a model trained on {protocol.data!r}")
     cap = float(protocol.human["max_force"] if max_force is None else max_force)
     if not (math.isfinite(cap) and cap > 0):
         raise UserError(f"--max-force {cap:g}: must be a positive number of newtons")
     out_path = check_output_path(out_path, force)
     own_viewer = viewer is None
-    if own_viewer and not has_display():
-        launch_viewer(None, None)  # raises the one-line error before anything is built
+    if own_viewer:
+        require_display()  # before anything is built
 
     seeds = {"run": int(seed), "regulator": int(seed), "inference": int(seed) + 1,
              "human": int(protocol.human.get("seed", 0)) + int(seed)}
@@ -352,10 +344,7 @@ def run_interactive(task, model_path, out_path, policy: str = "adaptive", seed: 
     human = PerturbationHuman(m, d, cap, second_hand=sim.task.human if scripted_hand else None)
     sim.task.human = human  # the person replaces the scripted human (see the module docstring)
     sim.physics.bind(sim.task.controller, human)
-    er = ErrorRegression(model, window=int(protocol.inference["window"]),
-                         iterations=int(protocol.inference["iterations"]),
-                         lr=float(protocol.inference["lr"]), seed=seeds["inference"])
-    regulator = MetaPriorRegulator(RegulationParams(**protocol.regulation), policy=policy, seed=seeds["regulator"])
+    er, regulator = inference_and_regulator(protocol, model, policy, seeds)
     metadata = {
         "task": protocol.name, "task_file": task_file.read_text(), "task_path": str(task_file),
         "model": model_path.stem, "model_path": str(model_path), "model_sha256": sha256_file(model_path),
@@ -372,7 +361,7 @@ def run_interactive(task, model_path, out_path, policy: str = "adaptive", seed: 
     overlay = Overlay(protocol.regulation, split)
 
     t0 = time.perf_counter()
-    pending, done, switches, ended, rows = None, 0, 0, "steps", []
+    pending, done, switches, ended = None, 0, 0, "steps"
     observers, points = None, None
     try:
         obs = sim.reset()
@@ -386,8 +375,6 @@ def run_interactive(task, model_path, out_path, policy: str = "adaptive", seed: 
                 if pending is not None:
                     pending["pred_error"] = prospective_prediction_error(pending["x_pred"], x_t)
                     writer.write_step(pending)
-                    if keep_rows:
-                        rows.append(pending)
                     done += 1
                 if t == total:
                     break
@@ -422,7 +409,7 @@ def run_interactive(task, model_path, out_path, policy: str = "adaptive", seed: 
         writer.add_metadata("interrupted", {"ended": ended, "completed_steps": str(done)})
     writer.close()
     return InteractResult(path=out_path, steps=done, ended=ended, wall_s=time.perf_counter() - t0,
-                          switches=switches, max_force=cap, rows=rows)
+                          switches=switches, max_force=cap)
 
 
 def _grab_points(human: PerturbationHuman, obs):
