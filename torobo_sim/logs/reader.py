@@ -111,3 +111,17 @@ def read_transforms(path):
     if names is None:
         raise UserError(f"{Path(path)}: log has no link transforms on {schema.TF_TOPIC}")
     return names, np.array(times), np.array(pos), np.array(quat)
+
+
+def read_joint_states(path):
+    """All joints per step (``/torobo/joints``, foxglove.JointStates): (names, times (T,),
+    angles (T, n) rad); UserError naming the file if the log has none."""
+    names, times, angles = None, [], []
+    for _topic, msg in iter_topic(path, [schema.JOINTS_TOPIC]):
+        if names is None:
+            names = [j.name for j in msg.joints]
+        times.append(msg.timestamp.seconds + 1e-9 * msg.timestamp.nanos)
+        angles.append([j.position for j in msg.joints])
+    if names is None:
+        raise UserError(f"{Path(path)}: log has no joint states on {schema.JOINTS_TOPIC}")
+    return names, np.array(times), np.array(angles)
