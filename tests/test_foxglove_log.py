@@ -99,3 +99,31 @@ def test_all_sixteen_joints_per_step(run_log):
         q = np.array([j.position for j in js.joints])
         assert np.allclose(q[obs_idx], s["q_true"][t])  # the same instant as the step record
         assert all(j.HasField("velocity") and j.HasField("effort") for j in js.joints)
+
+
+def test_layout_in_docs_is_the_generated_one_and_names_real_channels(run_log):
+    import json
+    import re
+
+    from torobo_sim.logs.foxglove_layout import layout_json
+
+    shipped = (paths.ROOT / "docs" / "foxglove_layout.json").read_text()
+    assert shipped == layout_json()  # regenerate: python -m torobo_sim.logs.foxglove_layout docs/foxglove_layout.json
+    lay = json.loads(shipped)
+    with open(run_log, "rb") as f:
+        topics = {c.topic for c in make_reader(f).get_summary().channels.values()}
+    panels = lay["configById"]
+    assert set(panels["3D!robot"]["topics"]) <= topics
+    step = read_run(run_log).steps
+    for name, cfg in panels.items():
+        for path in cfg.get("paths", []):
+            topic, field = re.fullmatch(r"(/[\w/]+)\.(\w+(?:\[\d+\])?)", path["value"]).groups()
+            assert topic in topics, path
+            base, _, index = field.partition("[")
+            column = step[base]
+            assert column.ndim == (2 if index else 1) and (not index or int(index[:-1]) < column.shape[1]), path
+
+    def leaves(node):
+        return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
+
+    assert sorted(leaves(lay["layout"])) == sorted(panels)  # every panel placed once
