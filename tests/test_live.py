@@ -4,7 +4,6 @@ bad input with one line and leave no output behind."""
 
 import asyncio
 import json
-import os
 import re
 import socket
 import struct
@@ -12,7 +11,6 @@ import subprocess
 import sys
 
 import numpy as np
-import pytest
 
 from torobo_sim import paths
 from torobo_sim.cli import main
@@ -156,3 +154,26 @@ def test_foxglove_port_taken_is_one_line_and_discards_the_log(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and str(port) in err, err
     assert not list(tmp_path.iterdir())  # the partial log was discarded
+
+
+def test_rerun_web_mode_serves_on_loopback_for_the_run_only():
+    import urllib.request
+
+    from torobo_sim.live.rerun_sink import RerunSink, free_port
+
+    port = free_port()
+    lines = []
+    sink = RerunSink("web", web_port=port, announce=lines.append)
+    sink.open(None, {"regulation": {"w_high": 1.0, "w_low": 0.01, "thr_low": 0.0005, "thr_high": 0.04,
+                                    "temp": 0.005}}, [])
+    try:
+        assert sink.url.startswith(f"http://127.0.0.1:{port}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A")
+        assert lines and sink.url in lines[0]
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=10) as r:
+            assert r.status == 200  # the web viewer's page
+        server = sink._server
+    finally:
+        sink.close()
+    assert server.poll() is not None  # the server ends with the run
+    with socket.socket() as s:
+        assert s.connect_ex(("127.0.0.1", port)) != 0

@@ -14,7 +14,7 @@ import sys
 from torobo_sim.errors import UserError
 
 COMMANDS = {
-    "render": ("render", "render the robot headless to a PNG"),
+    "render": ("render", "render headless: the hold posture to a PNG, or a run log's episode to an MP4"),
     "record-kinesthetic": ("record_kinesthetic", "record one Task 3 kinesthetic-teaching sequence"),
     "train": ("train", "train a PV-RNN on the PFSM or Task 3 data"),
     "run": ("run", "run one model through a task, logged to MCAP"),

@@ -20,7 +20,6 @@ the waits for a core; the CPU time is the work the stream adds to the run itself
 from __future__ import annotations
 
 import os
-import socket
 import statistics
 import subprocess
 import sys
@@ -30,12 +29,6 @@ from pathlib import Path
 
 CONFIGS = ("off", "rerun", "foxglove")
 GOAL = 0.10
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _timed_run(model, steps, out, live):
@@ -54,21 +47,6 @@ def _timed_run(model, steps, out, live):
     return 1e3 * (wn - w1) / (steps - 1), 1e3 * (cn - c1) / (steps - 1)
 
 
-def _rerun_server(port):
-    exe = Path(sys.executable).with_name("rerun")
-    proc = subprocess.Popen([str(exe), "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port),
-                             "--server-memory-limit", "512MiB"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 20
-    while time.time() < deadline:
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return proc
-        time.sleep(0.1)
-    proc.kill()
-    raise RuntimeError("rerun --serve-grpc did not start")
-
-
 def _foxglove_client(port):
     return subprocess.Popen([sys.executable, "-m", "torobo_sim.bench.live", "--client", str(port)],
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
@@ -79,13 +57,13 @@ def run(quick: bool = False) -> dict:
 
     from torobo_sim import paths
     from torobo_sim.live.foxglove_sink import FoxgloveSink
-    from torobo_sim.live.rerun_sink import RerunSink
+    from torobo_sim.live.rerun_sink import RerunSink, free_port, start_rerun_server
 
     torch.set_num_threads(1)
     steps, repeats = (150, 2) if quick else (600, 5)
     model = paths.MODELS_DIR / "pfsm_seed0.pt"
-    rr_port = _free_port()
-    server = _rerun_server(rr_port)
+    rr_port = free_port()
+    server = start_rerun_server(["--serve-grpc", "--port", rr_port, "--server-memory-limit", "512MiB"], [rr_port])
     times, cpu = {c: [] for c in CONFIGS}, {c: [] for c in CONFIGS}
     received = []
     load_before = os.getloadavg()
@@ -100,7 +78,7 @@ def run(quick: bool = False) -> dict:
                     elif config == "rerun":
                         live = [RerunSink("connect", address=f"rerun+http://127.0.0.1:{rr_port}/proxy")]
                     else:
-                        port = _free_port()
+                        port = free_port()
                         client = _foxglove_client(port)
                         live = [FoxgloveSink(port=port, wait=30)]
                     wall, used = _timed_run(model, steps, out, live)

@@ -9,14 +9,21 @@ loop's slowdown small (``torobo-sim bench live``). ``pred_error`` is not
 streamed: it needs X_{t+1} (the finished log and ``replay`` have it).
 
 Modes: ``spawn`` a viewer (needs a display), ``connect`` to a running viewer's gRPC address,
-``web``: serve gRPC and a web viewer on 127.0.0.1, ``file``: write an .rrd (tests, benchmarks).
+``web``: a headless rerun server (``rerun --serve-web``, a child process bound to 127.0.0.1)
+serving the stream and a web viewer for as long as the run lasts, ``file``: write an .rrd
+(tests, benchmarks).
 """
 
 from __future__ import annotations
 
 import os
+import socket
+import subprocess
 import sys
 import time
+from pathlib import Path
+
+from urllib.parse import quote
 
 import numpy as np
 
@@ -26,6 +33,47 @@ MODES = ("spawn", "connect", "web", "file")
 DEFAULT_CONNECT = "rerun+http://127.0.0.1:9876/proxy"
 DEFAULT_WEB_PORT = 9090
 LIVE_SERIES = ("w", "recon_error_avg", "recon_error", "excess_torque", "kl_l1", "kl_l2")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def rerun_executable() -> Path:
+    """The rerun binary that rerun-sdk ships (package ``rerun_cli``), started directly: the
+    ``rerun`` console script is a Python wrapper whose child would outlive a terminated wrapper."""
+    import rerun_cli
+
+    folder = Path(rerun_cli.__file__).parent
+    candidates = [folder / "Rerun.app" / "Contents" / "MacOS" / "Rerun", folder / "rerun", folder / "rerun.exe"]
+    for exe in candidates:
+        if exe.exists():
+            return exe
+    raise UserError(f"{folder}: the rerun executable (rerun-sdk's rerun_cli) is missing")
+
+
+def start_rerun_server(mode_args: list, ports: list[int], timeout_s: float = 20.0) -> subprocess.Popen:
+    """The ``rerun`` executable of this environment as a headless server on 127.0.0.1
+    (``mode_args``: ``["--serve-grpc"]`` or ``["--serve-web", "--web-viewer-port", N]``),
+    once every port in ``ports`` accepts connections; UserError if it exits or never does."""
+    exe = rerun_executable()
+    proc = subprocess.Popen([str(exe), *map(str, mode_args), "--bind", "127.0.0.1"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + timeout_s
+    while time.time() < deadline:
+        if proc.poll() is not None:
+            raise UserError(f"rerun {' '.join(map(str, mode_args))} exited (code {proc.returncode}): a port in use?")
+        ready = []
+        for port in ports:
+            with socket.socket() as s:
+                ready.append(s.connect_ex(("127.0.0.1", port)) == 0)
+        if all(ready):
+            return proc
+        time.sleep(0.1)
+    proc.kill()
+    raise UserError(f"rerun {' '.join(map(str, mode_args))} did not start within {timeout_s:g} s")
 
 
 def has_display() -> bool:
@@ -46,6 +94,7 @@ class RerunSink:
         self.batch_steps, self.flush_s = max(1, int(batch_steps)), float(flush_s)
         self.url = None
         self.rec = None
+        self._server = None
         self.announce = announce  # optional callable(line): told where the stream goes
 
     # --- the sink interface ---------------------------------------------------------------
@@ -67,11 +116,16 @@ class RerunSink:
             elif self.mode == "connect":
                 rec.set_sinks(rr.GrpcSink(self.address or DEFAULT_CONNECT), default_blueprint=recording.blueprint())
             elif self.mode == "web":
-                grpc = rec.serve_grpc(default_blueprint=recording.blueprint())
-                rr.serve_web_viewer(web_port=self.web_port, open_browser=False, connect_to=grpc)
-                self.url = f"http://127.0.0.1:{self.web_port}/?url={grpc}"
+                grpc_port = free_port()
+                self._server = start_rerun_server(["--serve-web", "--port", grpc_port, "--web-viewer-port",
+                                                   self.web_port], [grpc_port, self.web_port])
+                grpc = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
+                rec.set_sinks(rr.GrpcSink(grpc), default_blueprint=recording.blueprint())
+                self.url = f"http://127.0.0.1:{self.web_port}/?url={quote(grpc, safe='')}"
             else:
                 rec.set_sinks(rr.FileSink(str(self.path)), default_blueprint=recording.blueprint())
+        except UserError:
+            raise
         except Exception as e:  # noqa: BLE001 - no viewer binary, port taken, bad address: one line
             raise UserError(f"rerun live ({self.mode}): {type(e).__name__}: {str(e).splitlines()[0][:160]}") from None
         self.rec = rec
@@ -110,10 +164,12 @@ class RerunSink:
         self._x_pred_before = s["x_pred"][-1]
 
     def close(self) -> None:
-        if self.rec is None:
-            return
-        self._flush()
-        self.rec.flush(timeout_sec=10.0)
-        if self.mode != "web":
+        if self.rec is not None:
+            self._flush()
+            self.rec.flush(timeout_sec=10.0)
             self.rec.disconnect()
-        self.rec = None
+            self.rec = None
+        if self._server is not None:
+            self._server.terminate()
+            self._server.wait(timeout=10)
+            self._server = None
