@@ -333,6 +333,15 @@ def offscreen_renderer(model, height: int, width: int):
     import mujoco
 
     backend = os.environ.get("MUJOCO_GL", "")
+    try:
+        from mujoco.rendering.classic import gl_context
+
+        chosen = gl_context._MUJOCO_GL or "glfw"  # fixed when mujoco was first imported
+    except (ImportError, AttributeError):
+        chosen = backend
+    if chosen != (backend or "glfw"):
+        raise UserError(f"cannot render headless: mujoco was imported with MUJOCO_GL={chosen!r} before "
+                        f"MUJOCO_GL={backend!r} was set; set MUJOCO_GL before importing mujoco")
     if backend == "glfw" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
         raise UserError("cannot render headless with MUJOCO_GL=glfw: it needs a display (DISPLAY is not set); "
                         "use MUJOCO_GL=egl or osmesa")
