@@ -122,3 +122,12 @@ def test_interact_refuses_bad_input(tmp_path, capsys, monkeypatch):
     assert main(["interact", "task1", "--model", str(MODEL), "--out", str(out)]) == 2
     assert "--force" in capsys.readouterr().err and out.read_bytes() == b"keep"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["i.mcap"]
+
+
+def test_scripted_hand_is_optional_as_a_second_hand(tmp_path):
+    res = run_interactive("task1", MODEL, tmp_path / "two.mcap", steps=115, viewer=HeadlessViewer(),
+                          realtime=False, scripted_hand=True)
+    s = read_run(res.path).steps
+    assert np.all(s["human_force"][:101] == 0) and np.all(s["human_force"][103:] > 1.0)  # task1: it grasps at step 100
+    assert set(s["phase"][103:]) == {"interaction"} and set(s["primitive"][103:]) == {"A"}
+    assert read_run(res.path).run["human"]["scripted_second_hand"] is True
