@@ -265,3 +265,42 @@ assert not bad, bad
 """
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr[-2000:]
+
+
+def test_seeds_are_averaged_within_model_before_models(tmp_path):
+    """Two seeds of one model are one replicate: its per-regime mean is the mean of its runs'."""
+    from torobo_sim.analysis.inputs import load_runs
+    from torobo_sim.analysis.metrics import analyse, run_summary
+
+    paths = []
+    for model_index, model in enumerate(("m0", "m1")):
+        for seed in (0, 1):
+            paths.append(synthetic.write_simulated(tmp_path / f"{model}_s{seed}.mcap", "task1", model, "adaptive",
+                                                   seed=seed, steps=600, model_index=model_index))
+    runs = load_runs(paths, states=False)
+    result = analyse(runs)
+    eff = result["regime_effects"]["task1"]["adaptive"]
+    assert eff["models"] == ["m0", "m1"] and eff["excess_torque"]["high"]["n"] == 2
+    by_seed = [run_summary(r)["high"]["excess_torque"] for r in runs if r.model == "m0"]
+    assert eff["excess_torque"]["high"]["per_model"][0] == pytest.approx(np.mean(by_seed))
+    assert len(result["per_run"]) == 4 and {r["seed"] for r in result["per_run"]} == {0, 1}
+
+
+def test_confound_analyses_on_a_synthetic_experiment(tmp_path):
+    from torobo_sim.analysis import confounds
+    from torobo_sim.analysis.inputs import load_runs
+
+    assert confounds.time_since_onset(np.array(["free", "interaction", "interaction", "free", "interaction"])).tolist() \
+        == [-1, 0, 1, -1, 0]
+    paths = synthetic.write_experiment(tmp_path, models=2, tasks=("task1",), steps=900)
+    c = confounds.confounds(load_runs(paths, states=False))["task1"]
+    assert set(c["by_primitive"]["cells"]) <= set("ABCD") and c["by_primitive"]["models"] == ["pfsm_seed0", "pfsm_seed1"]
+    assert list(c["by_onset"]["cells"]) and all(b in confounds.onset_bin_labels() for b in c["by_onset"]["cells"])
+    for kind in ("to_low", "to_high"):
+        t = c["triggered"][kind]
+        assert len(t["lags"]) == 61 and len(t["excess_torque"]["mean"]) == 61 and min(t["n_events_per_model"]) > 0
+    # synthetic low w lowers excess torque in interaction: H->L drops it after lag 0
+    m = np.array(c["triggered"]["to_low"]["excess_torque"]["mean"], float)
+    assert np.nanmean(m[25:40]) < np.nanmean(m[5:18])
+    assert sum(c["dwell"]["high"]) + sum(c["dwell"]["low"]) == 2 * 900
+    assert set(c["adaptive_high_vs_fixed_high"]["bins"]) == set(confounds.onset_bin_labels())

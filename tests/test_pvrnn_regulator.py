@@ -4,7 +4,12 @@ import numpy as np
 import pytest
 
 from torobo_sim.errors import UserError
-from torobo_sim.pvrnn.regulator import TASK3, TASK12, MetaPriorRegulator, p_high_to_low, p_low_to_high, sigmoid
+from torobo_sim.pvrnn.regulator import (MetaPriorRegulator, RegulationParams, p_high_to_low, p_low_to_high,
+                                        sigmoid)
+
+# Fixtures: the study's published parameter sets (docs/method.md), not the calibrated ones.
+TASK12 = RegulationParams(w_high=1.0, w_low=0.01, thr_low=0.0005, thr_high=0.040, temp=0.005)
+TASK3 = RegulationParams(w_high=1.0, w_low=0.001, thr_low=0.005, thr_high=0.040, temp=0.001)
 
 
 def _rate(params, start_high, e_r, n=20000, seed=0):
@@ -63,7 +68,7 @@ def test_seeded_and_policies():
 def test_graded_policy_is_a_smooth_continuum_in_log_w():
     import math
 
-    from torobo_sim.pvrnn.regulator import TASK12, MetaPriorRegulator, graded_meta_prior, regime_threshold
+    from torobo_sim.pvrnn.regulator import graded_meta_prior, regime_threshold
 
     p = TASK12
     mid = 0.5 * (p.thr_low + p.thr_high)

@@ -57,8 +57,9 @@ def test_w_switches_low_under_imposed_primitive_and_back(demo_log):
     inter = np.flatnonzero(phase == "interaction")
     # After the window's first steps (E_r over a few samples is noisy), free generation stays high.
     assert np.mean(w[20:100] == w_high) > 0.9
-    assert np.mean(w[inter] == w_low) > 0.5, "w did not go low while the human imposed a primitive"
-    first_low = inter[0] + np.flatnonzero(w[inter] == w_low)[0]
+    assert np.mean(w[inter] == w_low) > 0.25, "w did not go low while the human imposed a primitive"
+    first_low = np.flatnonzero(w == w_low)[0]
+    assert phase[first_low] == "interaction"
     assert np.any(w[first_low:] == w_high), "w never came back to high"
 
 

@@ -22,7 +22,7 @@ def model():
 
 def _run(model, prim_robot, n_steps, human_prim=None, stiffness=400.0, robot_holds=False):
     d, c, q = held_at_posture(model)
-    h = ScriptedHuman(model, d, stiffness=stiffness)
+    h = ScriptedHuman(model, d, params={"stiffness": stiffness})
     h.reset()
     obs = rm.observed_dof_index(model)
     plan = primitive_plan(human_prim, n_steps) if human_prim else None
@@ -77,7 +77,7 @@ def test_force_is_a_proper_wrench_at_the_site(model):
     d = mujoco.MjData(model)
     d.qpos[:] = rm.hold_posture(model)
     mujoco.mj_forward(model, d)
-    h = ScriptedHuman(model, d, stiffness=400.0, grasp_stiffness=0.0, grasp_damping=0.0)
+    h = ScriptedHuman(model, d, params={"stiffness": 400.0}, grasp_stiffness=0.0, grasp_damping=0.0)
     h.reset()
     h.set_intention(np.array([0.5, 0.5, 0.5, 0.5]))
     h.physics_step(0)

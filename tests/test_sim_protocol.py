@@ -25,7 +25,8 @@ def test_task1_blocks():
         assert len(imposed) == 1 and imposed <= set(NAMES)
         assert all(p.at(t)[0] == "interaction" for t in block[100:])
     assert {p.at(300 * b + 100)[1] for b in range(10)} == set(NAMES)
-    assert p.regulation["thr_high"] == 0.04 and p.inference["window"] == 100
+    assert 0 < p.regulation["thr_low"] < p.regulation["thr_high"] and p.inference["window"] == 100
+    assert p.calibration["regulation"]["accepted"] and p.calibration["human"]["accepted"]
 
 
 def test_task2_changes_through_forbidden_transitions():

@@ -19,6 +19,7 @@ COMMANDS = {
     "train": ("train", "train a PV-RNN on the PFSM or Task 3 data"),
     "run": ("run", "run one model through a task, logged to MCAP"),
     "experiment": ("experiment", "run all models x policies of a task in parallel"),
+    "calibrate": ("calibrate", "calibrate the human and the regulation thresholds of a task, by rule"),
     "demo": ("demo", "the main job: a short Task 1 run with a shipped model, summary and figure"),
     "analyze": ("analyze", "statistics, report and figures from MCAP logs"),
     "replay": ("replay", "turn an MCAP log into a rerun recording"),

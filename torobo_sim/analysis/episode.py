@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from torobo_sim.analysis.samples import high_w, transition_steps
+from torobo_sim.analysis.samples import high_w, regime_means, transition_steps
 
 SUMMARY_FIELDS = ("recon_error", "recon_error_avg", "kl_l1", "kl_l2", "pred_error", "excess_torque", "human_force")
 
@@ -15,8 +15,9 @@ def regime_summary(run) -> dict:
     s = run.log.steps
     high = high_w(s["w"], run.w_high, run.w_low)
     out = {"low_fraction": float(np.mean(~high)), "switches": len(transition_steps(high)), "steps": len(high)}
+    means = {f: regime_means(s[f], high) for f in SUMMARY_FIELDS}
     for name, mask in (("high", high), ("low", ~high)):
-        out[name] = {f: float(np.nanmean(s[f][mask])) if mask.any() else float("nan") for f in SUMMARY_FIELDS}
+        out[name] = {f: float("nan") if means[f][name][0] is None else means[f][name][0] for f in SUMMARY_FIELDS}
         out[name]["n"] = int(mask.sum())
     return out
 

@@ -20,7 +20,7 @@ POLICY_COLOURS = {"adaptive": "#1f77b4", "fixed-high": HIGH_COLOUR, "fixed-low":
 DPI = 110
 
 
-def _save(fig: Figure, path: Path) -> Path:
+def save_figure(fig: Figure, path: Path) -> Path:
     FigureCanvasAgg(fig)
     with atomic_write(path) as f:
         fig.savefig(f, dpi=DPI, format="png", bbox_inches="tight")
@@ -82,7 +82,7 @@ def timeseries_figure(run, path: Path, joints: bool = False) -> Path:
     fig.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, 0.955), fontsize=8, ncol=len(handles),
                frameon=False)
     fig.suptitle(f"{run.task}: model {run.model}, policy {run.policy} ({run.path.name})", y=0.98)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _dots_and_lines(ax, positions, per_model: list[list]) -> None:
@@ -120,7 +120,7 @@ def regime_bars_figure(task: str, policy: str, effects: dict, path: Path) -> Pat
     fig.suptitle(f"{task}, policy {policy}: across-model means, 95% Student-t CI (n = {n_models} models); "
                  "dots and lines: individual models")
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def policy_bars_figure(task: str, comparison: dict, path: Path) -> Path:
@@ -146,7 +146,7 @@ def policy_bars_figure(task: str, comparison: dict, path: Path) -> Path:
     fig.suptitle(f"{task}: policies compared (interaction samples as in the regime statistics), "
                  "means and 95% Student-t CI across models")
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def kpca_figure(title: str, panels: list[dict], path: Path) -> Path:
@@ -175,4 +175,97 @@ def kpca_figure(title: str, panels: list[dict], path: Path) -> Path:
             ax.legend(loc="best", fontsize=8, markerscale=3)
     fig.suptitle(title)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
+
+
+def dwell_figure(task: str, dwell: dict, path: Path) -> Path:
+    """Histograms of the adaptive runs' dwell times per regime (log-spaced bins)."""
+    fig = Figure(figsize=(8, 3.4))
+    ax = fig.add_subplot()
+    longest = max([1] + dwell["high"] + dwell["low"])
+    bins = np.unique(np.geomspace(1, longest + 1, 30).astype(int))
+    for key, colour in (("high", HIGH_COLOUR), ("low", LOW_COLOUR)):
+        v = dwell[key]
+        if v:
+            ax.hist(v, bins=bins, histtype="step", lw=1.6, color=colour,
+                    label=f"{key}-w: median {np.median(v):.0f} steps (n = {len(v)})")
+    ax.axvline(10, color="k", ls=":", lw=1, label="10 steps")
+    ax.set_xscale("log")
+    ax.set_xlabel("dwell time (network steps)")
+    ax.set_ylabel("regime episodes")
+    bf = dwell["bounce_fraction"]
+    ax.set_title(f"{task}, adaptive: dwell times (all runs); bounce-backs "
+                 f"{dwell['n_bounce_backs']} of {dwell['n_high_to_low']} H→L"
+                 + (f" ({100 * bf:.1f}%)" if bf is not None else ""), fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def split_contrast_figure(task: str, by_primitive: dict, by_onset: dict, path: Path) -> Path:
+    """Excess torque per regime within each primitive and each time-since-onset bin (means
+    and CIs across models), with the low-w share of each cell."""
+    fig = Figure(figsize=(13, 4.2))
+    axes = fig.subplots(1, 2)
+    for ax, split, title in ((axes[0], by_primitive, "by imposed primitive"),
+                             (axes[1], by_onset, "by steps since interaction onset")):
+        cells = list(split["cells"])
+        for i, c in enumerate(cells):
+            e = split["cells"][c]
+            _bar(ax, i - 0.2, e["high"], HIGH_COLOUR)
+            _bar(ax, i + 0.2, e["low"], LOW_COLOUR)
+            share = e["low_share"]["mean"]
+            ax.text(i, 0, f"low {100 * share:.0f}%" if share is not None else "", ha="center", va="bottom", fontsize=7)
+        ax.set_xticks(range(len(cells)), [f"{c}\nΔ {fmt_ci(split['cells'][c]['diff_high_minus_low'], 2)}"
+                                          for c in cells], fontsize=7)
+        ax.set_ylabel(LABELS["excess_torque"], fontsize=8)
+        ax.set_title(f"{task}, adaptive: excess torque {title} (green high w, orange low w)", fontsize=9)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def triggered_figure(task: str, triggered: dict, path: Path) -> Path:
+    """Switch-triggered averages (across models, CI band) of excess torque, E_r, human force
+    and human share around H->L and L->H switches."""
+    from torobo_sim.analysis.confounds import TRIGGER_FIELDS
+
+    names = {"excess_torque": "excess torque (N·m)", "recon_error_avg": "E_r", "human_force": "human force (N)",
+             "human_share": "human share of gap"}
+    fig = Figure(figsize=(14, 5.5))
+    axes = fig.subplots(2, len(TRIGGER_FIELDS), sharex=True)
+    for row, (kind, label, colour) in enumerate((("to_low", "H→L", LOW_COLOUR), ("to_high", "L→H", HIGH_COLOUR))):
+        d = triggered[kind]
+        lags = np.asarray(d["lags"])
+        for ax, f in zip(axes[row], TRIGGER_FIELDS):
+            m = np.array([np.nan if v is None else v for v in d[f]["mean"]], float)
+            lo = np.array([np.nan if v is None else v for v in d[f]["ci_low"]], float)
+            hi = np.array([np.nan if v is None else v for v in d[f]["ci_high"]], float)
+            ax.plot(lags, m, color=colour)
+            ax.fill_between(lags, lo, hi, color=colour, alpha=0.25, lw=0)
+            ax.axvline(0, color="k", lw=0.8, ls=":")
+            ax.set_title(f"{names[f]} around {label} (events/model {d['n_events_per_model']})", fontsize=8)
+            if row == 1:
+                ax.set_xlabel("steps from switch (0: first step under the new w)")
+    fig.suptitle(f"{task}, adaptive: switch-triggered averages, across-model mean and 95% CI", fontsize=10)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def adaptive_vs_fixed_figure(task: str, comp: dict, path: Path) -> Path:
+    """Excess torque of adaptive high-w steps against fixed-high at the same time since onset."""
+    fig = Figure(figsize=(8, 3.6))
+    ax = fig.add_subplot()
+    bins = list(comp["bins"])
+    for k, (key, colour, label) in enumerate((("adaptive_high", POLICY_COLOURS["adaptive"], "adaptive, high-w steps"),
+                                               ("fixed_high", HIGH_COLOUR, "fixed-high"))):
+        for i, b in enumerate(bins):
+            _bar(ax, i + (k - 0.5) * 0.4, comp["bins"][b][key], colour)
+        ax.bar([], [], color=colour, label=label)
+    ax.set_xticks(range(len(bins)), [f"{b}\nΔ {fmt_ci(comp['bins'][b]['diff_adaptive_minus_fixed'], 2)}"
+                                     for b in bins], fontsize=7)
+    ax.set_xlabel("steps since interaction onset")
+    ax.set_ylabel(LABELS["excess_torque"], fontsize=8)
+    ax.set_title(f"{task}: adaptive high-w steps against fixed-high at the same time since onset", fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return save_figure(fig, path)

@@ -32,7 +32,7 @@ class Run:
 
     @property
     def key(self) -> tuple:
-        return (self.task, self.model, self.policy)
+        return (self.task, self.model, self.policy, str(self.seed))
 
 
 def collect_log_paths(items) -> list[Path]:
@@ -66,6 +66,9 @@ def load_run(path: Path, states: bool = True) -> Run:
     for key in REQUIRED_RUN_KEYS:
         if key not in meta:
             raise UserError(f"{path}: run metadata lacks the field {key!r}")
+    if meta.get("log_schema", 1) < schema.LOG_SCHEMA:
+        raise UserError(f"{path}: log schema {meta.get('log_schema', 1)} (its excess torque and human force sit one "
+                        f"row late); analysis needs schema {schema.LOG_SCHEMA}: run it again")
     reg = meta["regulation"]
     if not isinstance(reg, dict) or "w_high" not in reg or "w_low" not in reg:
         raise UserError(f"{path}: run metadata field 'regulation' lacks w_high/w_low")
@@ -83,7 +86,7 @@ def load_runs(items, states: bool = True, workers: int = 2) -> list[Run]:
     by_key = {}
     for r in runs:
         if r.key in by_key:
-            raise UserError(f"{r.path}: same task/model/policy {'/'.join(r.key)} as {by_key[r.key].path}")
+            raise UserError(f"{r.path}: same task/model/policy/seed {'/'.join(r.key)} as {by_key[r.key].path}")
         by_key[r.key] = r
     return runs
 
@@ -100,6 +103,8 @@ def ensure_states(run: Run) -> dict:
 
 
 def finite_or_none(x):
-    """JSON-safe float: None for NaN/inf."""
+    """JSON-safe float: None for None, NaN or inf."""
+    if x is None:
+        return None
     x = float(x)
     return x if np.isfinite(x) else None

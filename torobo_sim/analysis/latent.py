@@ -39,7 +39,7 @@ def pick_runs(runs, group):
     for r in pool:
         cover.setdefault(r.model, set()).add(r.task)
     model = sorted(cover, key=lambda m: (-len(cover[m]), m))[0]
-    chosen = sorted((r for r in pool if r.model == model), key=lambda r: (group.index(r.task), r.policy))
+    chosen = sorted((r for r in pool if r.model == model), key=lambda r: (group.index(r.task), r.policy, str(r.seed)))
     seen, out = set(), []
     for r in chosen:
         if r.task not in seen:

@@ -1,10 +1,11 @@
 """Per-run and across-model statistics (method.md section 7), as plain JSON-ready dicts.
 
-Order of aggregation: within one run (one task, model, policy), each metric is averaged over
-the summary samples of each regime; across the models, those per-model means are the
-replicates (n = number of models) of a Student-t mean and CI; the regime effect is the paired
-high-minus-low difference per model, and the policy effect the paired adaptive-minus-fixed
-difference per model.
+Order of aggregation: within one run (one task, model, policy, seed), each metric is
+averaged over the summary samples of each regime; a model's runs under several human seeds
+are averaged next (seeds are not extra models); across the models, those per-model means are
+the replicates (n = number of models) of a Student-t mean and CI; the regime effect is the
+paired high-minus-low difference per model, and the policy effect the paired
+adaptive-minus-fixed difference per model.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import numpy as np
 
 from torobo_sim.analysis import samples, stats
 from torobo_sim.analysis.inputs import Run, finite_or_none
+from torobo_sim.policies import STUDY_POLICIES as POLICIES  # the full design; graded is extra
 
 METRICS = ("recon_error", "recon_error_avg", "kl_l1", "kl_l2", "pred_error", "excess_torque")
 LABELS = {
@@ -27,7 +29,6 @@ LABELS = {
 # (lower reconstruction error, higher KL, lower prediction error, lower excess torque).
 EXPECTED_SIGN = {"recon_error": +1, "recon_error_avg": +1, "kl_l1": -1, "kl_l2": -1,
                  "pred_error": +1, "excess_torque": +1}
-POLICIES = ("adaptive", "fixed-high", "fixed-low")  # the full design; other policies (graded) are extra
 ADAPTIVE = "adaptive"
 
 
@@ -42,13 +43,11 @@ def run_summary(run: Run) -> dict:
     out = {"file": str(run.path), "steps": int(len(s["w"])), "n_transitions": int(len(switches)),
            "n_transitions_interaction": int(np.sum(np.asarray(s["phase"])[switches] == "interaction")),
            "n_summary_samples": int(keep.sum())}
+    means = {m: samples.regime_means(s[m], high, keep) for m in METRICS}
     for regime, mask in (("high", keep & high), ("low", keep & ~high)):
         r = {"n_samples": int(mask.sum())}
         for m in METRICS:
-            v = np.asarray(s[m], dtype=float)[mask]
-            v = v[np.isfinite(v)]
-            r[m] = finite_or_none(v.mean()) if v.size else None
-            r[f"n_{m}"] = int(v.size)
+            r[m], r[f"n_{m}"] = finite_or_none(means[m][regime][0]), means[m][regime][1]
         out[regime] = r
     pooled = {}
     for m in METRICS:
@@ -58,6 +57,33 @@ def run_summary(run: Run) -> dict:
     pooled["n_samples"] = int(keep.sum())
     out["all"] = pooled
     out["low_w_fraction"] = low_w_fraction_by_phase(s["phase"], high)
+    out["dwell"] = samples.dwell_statistics(high)
+    inter = np.asarray(s["phase"]) == "interaction"
+    share = np.asarray(s["human_share"], float)[inter] if "human_share" in s else np.zeros(0)
+    share = share[np.isfinite(share)]
+    out["human_share_interaction"] = finite_or_none(share.mean()) if share.size else None
+    return out
+
+
+def model_summary(runs: list[dict]) -> dict:
+    """One model's summary from its runs under several seeds: each per-regime (and pooled)
+    mean averaged over the runs that have it; counts summed."""
+    def avg(values):
+        v = [x for x in values if x is not None]
+        return float(np.mean(v)) if v else None
+
+    out = {"files": [r["file"] for r in runs], "n_runs": len(runs),
+           "steps": sum(r["steps"] for r in runs),
+           "n_transitions": sum(r["n_transitions"] for r in runs),
+           "n_transitions_interaction": sum(r["n_transitions_interaction"] for r in runs),
+           "n_summary_samples": sum(r["n_summary_samples"] for r in runs)}
+    for part in ("high", "low", "all"):
+        out[part] = {m: avg([r[part][m] for r in runs]) for m in METRICS}
+        out[part]["n_samples"] = sum(r[part]["n_samples"] for r in runs)
+        if part != "all":
+            out[part].update({f"n_{m}": sum(r[part][f"n_{m}"] for r in runs) for m in METRICS})
+    out["low_w_fraction"] = {p: avg([r["low_w_fraction"][p] for r in runs]) for p in ("free", "interaction")}
+    out["human_share_interaction"] = avg([r["human_share_interaction"] for r in runs])
     return out
 
 
@@ -128,13 +154,19 @@ def effect_verdict(metric: str, diff: dict) -> str:
 def analyse(runs: list[Run]) -> dict:
     """All statistics of a set of runs: per run, per task x policy regime effects, and per
     task the policy comparison."""
-    tree = {}
-    for r in runs:
-        tree.setdefault(r.task, {}).setdefault(r.policy, {})[r.model] = run_summary(r)
+    per_run, listed = {}, []
+    for r in sorted(runs, key=lambda r: (r.task, r.policy, r.model, str(r.seed))):
+        summary = run_summary(r)
+        per_run.setdefault(r.task, {}).setdefault(r.policy, {}).setdefault(r.model, []).append(summary)
+        listed.append({"task": r.task, "policy": r.policy, "model": r.model, "seed": r.seed, "file": str(r.path),
+                       "dwell": summary["dwell"], "human_share_interaction": summary["human_share_interaction"]})
+    tree = {t: {p: {m: model_summary(v) for m, v in by_m.items()} for p, by_m in by_p.items()}
+            for t, by_p in per_run.items()}
     effects, policies, verdicts = {}, {}, {}
     for task in sorted(tree):
         effects[task] = {p: regime_effects(tree[task][p]) for p in sorted(tree[task])}
         policies[task] = policy_effects(tree[task])
         if ADAPTIVE in effects[task]:
             verdicts[task] = {m: effect_verdict(m, effects[task][ADAPTIVE][m]["diff_high_minus_low"]) for m in METRICS}
-    return {"runs": tree, "regime_effects": effects, "policy_comparison": policies, "signature": verdicts}
+    return {"runs": tree, "per_run": listed, "regime_effects": effects, "policy_comparison": policies,
+            "signature": verdicts}

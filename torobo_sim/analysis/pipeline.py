@@ -6,7 +6,7 @@ import time
 from pathlib import Path
 
 from torobo_sim import __version__
-from torobo_sim.analysis import figures, latent, metrics, report, samples
+from torobo_sim.analysis import confounds, figures, latent, metrics, report, samples
 from torobo_sim.analysis.inputs import ensure_states, load_runs
 from torobo_sim.analysis.output import prepare_out_dir
 from torobo_sim.fileio import write_json, write_text
@@ -18,7 +18,7 @@ def figure_run(runs, task):
     """The run whose time series is drawn for a task: the first model's adaptive run."""
     cands = [r for r in runs if r.task == task]
     adaptive = [r for r in cands if r.policy == metrics.ADAPTIVE]
-    return sorted(adaptive or cands, key=lambda r: (r.model, r.policy))[0]
+    return sorted(adaptive or cands, key=lambda r: (r.model, r.policy, str(r.seed)))[0]
 
 
 def compute(runs) -> dict:
@@ -26,13 +26,15 @@ def compute(runs) -> dict:
     result = {"generated_by": "torobo-sim analyze", "version": __version__,
               "inputs": [{"file": str(r.path), "sha256": r.sha256, "task": r.task, "model": r.model,
                           "policy": r.policy, "seed": r.seed, "steps": len(r.log)} for r in runs],
-              "rules": {"regime": "high where w == w_high (run metadata 'regulation'), else low",
+              "rules": {"regime": "high where w >= sqrt(w_high * w_low) (run metadata 'regulation'), else low",
+                        "replicates": "a model's runs under several seeds are averaged first; n = models",
                         "structured_tasks": list(samples.STRUCTURED_TASKS),
                         "structured_summary": "phase == 'interaction', minus the first settle_steps steps under each new w",
                         "other_tasks_summary": "all steps", "settle_steps": samples.SETTLE_STEPS,
                         "ci": "95% Student-t across models (n = models); paired differences per model"},
               "metrics": list(metrics.METRICS)}
     result.update(metrics.analyse(runs))
+    result["confounds"] = confounds.confounds(runs)
     result["kpca"], kpca_panels = {}, {}
     tasks = {r.task for r in runs}
     for group in latent.GROUPS:
@@ -60,6 +62,16 @@ def draw(runs, result: dict, kpca_panels: dict, fig_dir: Path, rel: str = "figur
         if result["policy_comparison"].get(task):
             figures.policy_bars_figure(task, result["policy_comparison"][task], fig_dir / f"{task}_policies.png")
             f["policies"] = f"{rel}/{task}_policies.png"
+    for task, c in result.get("confounds", {}).items():
+        f = out.setdefault(task, {})
+        figures.dwell_figure(task, c["dwell"], fig_dir / f"{task}_dwell.png")
+        figures.split_contrast_figure(task, c["by_primitive"], c["by_onset"], fig_dir / f"{task}_split.png")
+        figures.triggered_figure(task, c["triggered"], fig_dir / f"{task}_triggered.png")
+        f.update(dwell=f"{rel}/{task}_dwell.png", split=f"{rel}/{task}_split.png",
+                 triggered=f"{rel}/{task}_triggered.png")
+        if "adaptive_high_vs_fixed_high" in c:
+            figures.adaptive_vs_fixed_figure(task, c["adaptive_high_vs_fixed_high"], fig_dir / f"{task}_vs_fixed.png")
+            f["vs_fixed"] = f"{rel}/{task}_vs_fixed.png"
     out["kpca"] = {}
     for name, panels in kpca_panels.items():
         fname = f"kpca_{name.replace('+', '_')}.png"

@@ -25,6 +25,7 @@ TOLERANCES = {
     "excess_torque_low": {"rel": 0.10, "abs": 0.0},
     "excess_torque_diff": {"rel": 0.25, "abs": 0.05},
     "excess_torque_interaction": {"rel": 0.08, "abs": 0.0},
+    "human_force_interaction": {"rel": 0.08, "abs": 0.0},
     "switches": {"rel": 0.0, "abs": 2},
     "recon_error_high": {"rel": 0.25, "abs": 0.0},
     "recon_error_low": {"rel": 0.25, "abs": 0.0},
@@ -32,28 +33,29 @@ TOLERANCES = {
 PLANTED = {"human.stiffness x2": ("human.stiffness", 2.0), "controller.gain_scale 0.5": ("controller.gain_scale", 0.5)}
 
 
-def _mean(x: np.ndarray) -> float | None:
-    x = x[np.isfinite(x)]
-    return float(x.mean()) if x.size else None
-
-
 def regression_metrics(run: Run) -> dict:
-    """From one log: excess torque per regime (summary samples of method.md section 7), the
-    high-minus-low difference, excess torque over all interaction steps, the number of
-    meta-prior switches, and the reconstruction error per regime."""
+    """From one log: excess torque per regime (summary samples), the high-minus-low
+    difference, excess torque and human force over all interaction steps, the number of
+    meta-prior switches, and the reconstruction error per regime. (The calibrated human raises
+    its effort up to its force cap, so doubling its stiffness moves the excess torque by only
+    about 5 %; its mean force during interaction moves by about 15 %.)"""
     s = run.log.steps
     high = samples.high_w(s["w"], run.w_high, run.w_low)
     keep = samples.summary_mask(run.task, s["phase"], high)
-    tq, rec = np.asarray(s["excess_torque"], float), np.asarray(s["recon_error"], float)
-    hi, lo = _mean(tq[keep & high]), _mean(tq[keep & ~high])
+    tq = samples.regime_means(s["excess_torque"], high, keep)
+    rec = samples.regime_means(s["recon_error"], high, keep)
+    hi, lo = tq["high"][0], tq["low"][0]
+    inter = samples.regime_means(s["excess_torque"], np.ones(len(high), bool), np.asarray(s["phase"]) == "interaction")
     return {
         "excess_torque_high": hi,
         "excess_torque_low": lo,
         "excess_torque_diff": None if hi is None or lo is None else hi - lo,
-        "excess_torque_interaction": _mean(tq[np.asarray(s["phase"]) == "interaction"]),
+        "excess_torque_interaction": inter["high"][0],
+        "human_force_interaction": samples.regime_means(s["human_force"], np.ones(len(high), bool),
+                                                        np.asarray(s["phase"]) == "interaction")["high"][0],
         "switches": int(len(samples.transition_steps(high))),
-        "recon_error_high": _mean(rec[keep & high]),
-        "recon_error_low": _mean(rec[keep & ~high]),
+        "recon_error_high": rec["high"][0],
+        "recon_error_low": rec["low"][0],
         "n_high": int((keep & high).sum()),
         "n_low": int((keep & ~high).sum()),
     }

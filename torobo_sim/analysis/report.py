@@ -3,6 +3,8 @@ the policy comparison, and a plain statement of which regime effects hold."""
 
 from __future__ import annotations
 
+import numpy as np
+
 from torobo_sim.analysis import samples
 from torobo_sim.analysis.metrics import ADAPTIVE, EXPECTED_SIGN, LABELS, METRICS, effect_verdict
 from torobo_sim.analysis.stats import ci_excludes_zero
@@ -15,6 +17,9 @@ SIGNATURE = {  # what low w should do, per metric (the study's signature)
     "pred_error": "lower prospective prediction error",
     "excess_torque": "lower excess torque",
 }
+
+
+FIGURE_KINDS = ("timeseries", "regimes", "policies", "dwell", "split", "triggered", "vs_fixed")
 
 
 def fmt(x, digits: int = 4) -> str:
@@ -105,10 +110,60 @@ def rules_text() -> list[str]:
         f"- Summary samples, {', '.join(samples.STRUCTURED_TASKS)}: interaction steps only (phase = 'interaction'), "
         f"without the first {samples.SETTLE_STEPS} steps under each new meta-prior (steps t0 .. t0+{samples.SETTLE_STEPS - 1} "
         "after a regime transition at t0). Task 3: every step. NaN values (pred_error of the last step) are not samples.",
-        "- Within a run, each metric is averaged over its summary samples per regime (one value per model and regime; time steps are not replicates).",
+        "- Within a run, each metric is averaged over its summary samples per regime; a model's runs under several human seeds are then averaged (one value per model and regime; neither time steps nor seeds are replicates).",
         "- Across models: mean and 95% Student-t CI, mean ± t(0.975, n−1)·s/√n; regime effect: the paired high − low difference per model, its mean and CI.",
         "- Policies: each run's metric averaged over all its summary samples (both regimes); paired adaptive − other-policy difference per model.",
     ]
+
+
+DWELL_MIN, BOUNCE_MAX = 10, 0.10  # the regime criteria the calibration accepts sets by
+
+
+def dwell_table(per_run: list[dict], policy: str = ADAPTIVE) -> list[str]:
+    """Every run of ``policy``: switches, median dwell per regime, bounce-back fraction, and
+    whether it meets the criteria (median dwell >= 10 in each regime, bounce-backs <= 10%)."""
+    lines = ["| task | model | seed | transitions | median dwell high | median dwell low | bounce-backs / H→L | "
+             "human share (interaction) | meets |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in per_run:
+        if r["policy"] != policy:
+            continue
+        d = r["dwell"]
+        bf = d["bounce_fraction"]
+        meets = (d["median_dwell_high"] is not None and d["median_dwell_low"] is not None
+                 and d["median_dwell_high"] >= DWELL_MIN and d["median_dwell_low"] >= DWELL_MIN
+                 and (bf is None or bf <= BOUNCE_MAX))
+        lines.append(f"| {r['task']} | {r['model']} | {r['seed']} | {d['n_transitions']} | {fmt(d['median_dwell_high'])} | "
+                     f"{fmt(d['median_dwell_low'])} | {d['n_bounce_backs']}/{d['n_high_to_low']}"
+                     f"{'' if bf is None else f' ({100 * bf:.1f}%)'} | {fmt(r['human_share_interaction'], 3)} | "
+                     f"{'yes' if meets else '**no**'} |")
+    return lines
+
+
+def confound_lines(task: str, c: dict) -> list[str]:
+    """The confound analyses of one task as short tables."""
+    L = [f"Dwell times (all adaptive runs pooled): median high-w {fmt(_median(c['dwell']['high']))} steps, "
+         f"median low-w {fmt(_median(c['dwell']['low']))} steps; bounce-backs {c['dwell']['n_bounce_backs']} of "
+         f"{c['dwell']['n_high_to_low']} H→L switches.", ""]
+    for key, title in (("by_primitive", "imposed primitive"), ("by_onset", "steps since interaction onset")):
+        L += [f"Excess-torque regime contrast by {title} (summary samples, across models):", "",
+              "| cell | high-w [95% CI] | low-w [95% CI] | high − low [95% CI] | low-w share of steps |", "|---|---|---|---|---|"]
+        for cell, e in c[key]["cells"].items():
+            L.append(f"| {cell} | {fmt_ci(e['high'], 3)} | {fmt_ci(e['low'], 3)} | {fmt_ci(e['diff_high_minus_low'], 3)} | "
+                     f"{fmt_ci(e['low_share'], 2)} |")
+        L.append("")
+    comp = c.get("adaptive_high_vs_fixed_high")
+    if comp:
+        L += ["Adaptive high-w steps against fixed-high at the same time since onset (excess torque):", "",
+              "| steps since onset | adaptive high-w | fixed-high | adaptive − fixed [95% CI] |", "|---|---|---|---|"]
+        for b, e in comp["bins"].items():
+            L.append(f"| {b} | {fmt_ci(e['adaptive_high'], 3)} | {fmt_ci(e['fixed_high'], 3)} | "
+                     f"{fmt_ci(e['diff_adaptive_minus_fixed'], 3)} |")
+        L.append("")
+    return L
+
+
+def _median(v):
+    return float(np.median(v)) if len(v) else None
 
 
 def render(result: dict, title: str = "Analysis report") -> str:
@@ -137,9 +192,13 @@ def render(result: dict, title: str = "Analysis report") -> str:
         comp = result["policy_comparison"].get(task)
         if comp:
             L += ["### Adaptive against the other policies", ""] + policy_table(comp) + ["", policy_statement(task, comp), ""]
+        if task in result.get("confounds", {}):
+            L += ["### What the pooled contrast hides", ""] + confound_lines(task, result["confounds"][task])
         L += ["### Figures", ""]
-        L += [f"![{task} {kind}]({figs[task][kind]})" for kind in ("timeseries", "regimes", "policies") if kind in figs.get(task, {})]
+        L += [f"![{task} {kind}]({figs[task][kind]})" for kind in FIGURE_KINDS if kind in figs.get(task, {})]
         L += [""]
+    if any(r["policy"] == ADAPTIVE for r in result.get("per_run", [])):
+        L += ["## Dwell statistics of every adaptive run", ""] + dwell_table(result["per_run"]) + [""]
     if result.get("kpca"):
         L += ["## Kernel PCA (RBF)", ""]
         for name, k in result["kpca"].items():
@@ -153,6 +212,7 @@ def render(result: dict, title: str = "Analysis report") -> str:
                          f"KPC2 {100 * d['eigenvalue_shares'][1]:.1f}%; gamma {d['gamma']:.3g} ({d['gamma_rule']}); "
                          f"fitted on {d['n_fit']} of {d['n_pool']} pooled samples (subsample seed {d['subsample_seed']})")
             L += ["", f"![kernel PCA {name}]({figs['kpca'][name]})", ""]
-    L += ["## Inputs", "", "| file | sha256 | task | model | policy | steps |", "|---|---|---|---|---|---|"]
-    L += [f"| {i['file']} | `{i['sha256']}` | {i['task']} | {i['model']} | {i['policy']} | {i['steps']} |" for i in result["inputs"]]
+    L += ["## Inputs", "", "| file | sha256 | task | model | policy | seed | steps |", "|---|---|---|---|---|---|---|"]
+    L += [f"| {i['file']} | `{i['sha256']}` | {i['task']} | {i['model']} | {i['policy']} | {i['seed']} | {i['steps']} |"
+          for i in result["inputs"]]
     return "\n".join(L) + "\n"

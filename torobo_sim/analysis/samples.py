@@ -48,3 +48,55 @@ def summary_mask(task: str, phase: np.ndarray, regime: np.ndarray, settle: int =
     if task not in STRUCTURED_TASKS:
         return np.ones(n, dtype=bool)
     return (np.asarray(phase) == "interaction") & ~after_transition(regime, settle)
+
+
+# A bounce-back: an H->L transition within this many steps after an L->H transition.
+BOUNCE_STEPS = 2
+
+
+def regime_dwells(high: np.ndarray) -> dict:
+    """Dwell times (steps) of each regime: the lengths of the maximal runs of equal regime,
+    the run's first and last (cut short by its start and end) included.
+    Returns {"high": array, "low": array}."""
+    high = np.asarray(high, dtype=bool)
+    if high.size == 0:
+        return {"high": np.zeros(0, int), "low": np.zeros(0, int)}
+    edges = np.concatenate([[0], transition_steps(high), [high.size]])
+    lengths, first = np.diff(edges), high[edges[:-1]]
+    return {"high": lengths[first], "low": lengths[~first]}
+
+
+def bounce_backs(high: np.ndarray, within: int = BOUNCE_STEPS) -> tuple[int, int]:
+    """(bounce-backs, H->L transitions): a bounce-back is an H->L transition at step t whose
+    high-w regime began with an L->H transition at t' with t - t' <= ``within``."""
+    high = np.asarray(high, dtype=bool)
+    steps = transition_steps(high)
+    to_low = [t for t in steps if not high[t]]
+    to_high = set(int(t) for t in steps if high[t])
+    bounces = sum(any((t - d) in to_high for d in range(1, within + 1)) for t in to_low)
+    return int(bounces), len(to_low)
+
+
+def dwell_statistics(high: np.ndarray) -> dict:
+    """Median dwell per regime (None where a regime never occurs), the transition counts and
+    the bounce-back fraction (None without H->L transitions) of one run."""
+    d = regime_dwells(high)
+    bounces, to_low = bounce_backs(high)
+    return {"median_dwell_high": float(np.median(d["high"])) if d["high"].size else None,
+            "median_dwell_low": float(np.median(d["low"])) if d["low"].size else None,
+            "n_high_to_low": to_low, "n_transitions": int(len(transition_steps(high))),
+            "n_bounce_backs": bounces, "bounce_fraction": bounces / to_low if to_low else None}
+
+
+def regime_means(values, high: np.ndarray, keep: np.ndarray | None = None) -> dict:
+    """The one per-regime mean of the package: for each regime, the mean of the finite
+    ``values`` at the kept steps of that regime (None where there is none) and their count.
+    Returns {"high": (mean, n), "low": (mean, n)}."""
+    v = np.asarray(values, dtype=float)
+    keep = np.ones(v.shape[0], dtype=bool) if keep is None else np.asarray(keep, dtype=bool)
+    out = {}
+    for regime, mask in (("high", keep & high), ("low", keep & ~high)):
+        x = v[mask]
+        x = x[np.isfinite(x)]
+        out[regime] = (float(x.mean()) if x.size else None, int(x.size))
+    return out

@@ -11,13 +11,20 @@ from pathlib import Path
 
 import numpy as np
 
+from torobo_sim.logs.schema import LOG_SCHEMA
 from torobo_sim.logs.writer import RunLogWriter
 
-REGULATION = {  # method.md section 3
-    "task1": {"w_high": 1.0, "w_low": 0.01, "thr_low": 0.0005, "thr_high": 0.040, "temp": 0.005},
-    "task2": {"w_high": 1.0, "w_low": 0.01, "thr_low": 0.0005, "thr_high": 0.040, "temp": 0.005},
-    "task3": {"w_high": 1.0, "w_low": 0.001, "thr_low": 0.005, "thr_high": 0.040, "temp": 0.001},
-}
+def _regulation(task: str) -> dict:
+    """The regulation parameters of the shipped task file (read as TOML: analysis imports no
+    simulator)."""
+    import tomllib
+
+    from torobo_sim import paths
+
+    return tomllib.loads((paths.TASKS_DIR / f"{task}.toml").read_text())["regulation"]
+
+
+REGULATION = {t: _regulation(t) for t in ("task1", "task2", "task3")}
 STEP_HZ = 10.0
 POLICY_CODES = {"adaptive": 0, "fixed-high": 1, "fixed-low": 2}
 SCALARS = ("recon_error", "recon_error_avg", "kl_l1", "kl_l2", "pred_error", "excess_torque",
@@ -50,7 +57,7 @@ def run_metadata(task: str, model: str, policy: str, seed: int, regulation: dict
     reg = dict(REGULATION[task] if regulation is None else regulation)
     return {"task": task, "model": model, "model_sha256": "0" * 64, "policy": policy, "seed": seed,
             "regulation": reg, "task_file": f"# synthetic {task}\n", "config": {"synthetic": True},
-            "version": "synthetic"}
+            "version": "synthetic", "log_schema": LOG_SCHEMA}
 
 
 def write_log(path, task: str, model: str, policy: str, columns: dict, *, seed: int = 0,

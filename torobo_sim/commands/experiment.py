@@ -1,7 +1,7 @@
 """``torobo-sim experiment TASK [--models GLOB] [--policies a,b,c] --out DIR``."""
 
 from torobo_sim.commands.run import add_episode_arguments
-from torobo_sim.runner.closed_loop import POLICIES, STUDY_POLICIES
+from torobo_sim.policies import POLICIES, STUDY_POLICIES
 
 
 def configure(p):
@@ -10,6 +10,8 @@ def configure(p):
     p.add_argument("--policies", default=",".join(STUDY_POLICIES),
                    help=f"comma-separated, of {', '.join(POLICIES)} (default: {', '.join(STUDY_POLICIES)})")
     p.add_argument("--jobs", type=int, help="parallel processes (default: all cores)")
+    p.add_argument("--seeds", help="comma-separated run seeds, each a replicate of every model x policy "
+                   "(default: --seed)")
 
 
 def run(args):
@@ -20,17 +22,23 @@ def run(args):
     from torobo_sim.commands.run import parse_overrides
     from torobo_sim.runner.experiment import run_experiment
 
+    from torobo_sim.errors import UserError
+
     policies = [p.strip() for p in args.policies.split(",") if p.strip()]
-    results = run_experiment(args.task, args.models, policies, args.out, seed=args.seed, steps=args.steps,
+    try:
+        seeds = [int(s) for s in args.seeds.split(",")] if args.seeds else [args.seed]
+    except ValueError:
+        raise UserError(f"--seeds {args.seeds!r}: expected comma-separated integers") from None
+    results = run_experiment(args.task, args.models, policies, args.out, seeds=seeds, steps=args.steps,
                              jobs=args.jobs, force=args.force, overrides=parse_overrides(args.set))
     print()
-    header = f"{'model':<14} {'policy':<11} {'steps':>5} {'switch':>6} {'low-w %':>7} {'E_r hi':>8} {'E_r lo':>8} {'tau_ex hi':>9} {'tau_ex lo':>9} {'wall s':>7}"
+    header = f"{'model':<14} {'policy':<11} {'seed':>4} {'steps':>5} {'switch':>6} {'low-w %':>7} {'E_r hi':>8} {'E_r lo':>8} {'tau_ex hi':>9} {'tau_ex lo':>9} {'wall s':>7}"
     print(header)
     print("-" * len(header))
-    for model, policy, res in results:
+    for model, policy, seed, res in results:
         s = regime_summary(load_run(res.path, states=False))
         hi, lo = s["high"], s["low"]
-        print(f"{Path(model).stem:<14} {policy:<11} {res.steps:>5} {res.switches:>6} {100 * s['low_fraction']:>7.1f} "
+        print(f"{Path(model).stem:<14} {policy:<11} {seed:>4} {res.steps:>5} {res.switches:>6} {100 * s['low_fraction']:>7.1f} "
               f"{hi['recon_error_avg']:>8.4f} {lo['recon_error_avg']:>8.4f} {hi['excess_torque']:>9.3f} "
               f"{lo['excess_torque']:>9.3f} {res.wall_s:>7.1f}")
     print(f"\n{len(results)} logs in {args.out}")

@@ -34,6 +34,6 @@ def run(args):
     result["generated_by"] = "torobo-sim reproduce"
     result["figures"] = pipeline.draw(runs, result, panels, out / "figures")
     write_json(out / "reproduction_metrics.json", result)
-    write_text(out / "REPRODUCTION.md", reproduction.render(result, args.runs_dir, gaps))
+    write_text(out / "REPRODUCTION.md", reproduction.render(result, args.runs_dir, gaps, runs))
     print(f"{out / 'REPRODUCTION.md'}: {len(runs)} logs in {time.perf_counter() - t0:.1f} s; figures in {out / 'figures'}")
     return 0

@@ -1,6 +1,6 @@
 """``torobo-sim run TASK --model CKPT [--policy P] [--seed S] [--steps N] --out RUN.mcap``."""
 
-from torobo_sim.runner.closed_loop import POLICIES
+from torobo_sim.policies import POLICIES
 
 
 def add_episode_arguments(p, out_help: str) -> None:

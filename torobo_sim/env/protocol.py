@@ -3,9 +3,14 @@
 Schema (every field required unless marked optional):
 
     [task]        name (task1|task2|task3), description, data (pfsm|task3)
-    [regulation]  w_high, w_low, thr_low, thr_high, temp (numbers), w_initial (high|low)
+    [regulation]  w_high, w_low, thr_low, thr_high, temp (numbers), w_initial (high|low);
+                  optional: min_dwell (int >= 0, default 0), er_signal (refit|online, default
+                  refit), see ``torobo_sim.pvrnn.regulator``
     [inference]   window (int > 0), iterations (int > 0), lr (number > 0)
-    [human]       stiffness (N/m), damping (N*s/m), max_force (N) (numbers >= 0), seed (int)
+    [human]       stiffness (N/m), damping (N*s/m), max_force (N) (numbers >= 0), seed (int);
+                  optional: integral_gain, reaction_delay, integral_time (see
+                  ``torobo_sim.human.scripted``)
+    [calibration] optional, free-form: the provenance that ``torobo-sim calibrate`` writes
     [[block]]     repeat (int > 0, optional, default 1) and
                   segment = [ {phase, steps, primitive}, ... ]   executed in order, then the
                   whole block repeats. phase: "free" (no contact, no primitive) or
@@ -23,9 +28,12 @@ import tomllib
 from pathlib import Path
 
 from torobo_sim.errors import UserError
+from torobo_sim.human.plans import LESS_CONSTRAINED
+from torobo_sim.human.scripted import DEFAULTS as HUMAN_DEFAULTS
+from torobo_sim.human.scripted import check_human_params
 from torobo_sim.motion.primitives import NAMES
+from torobo_sim.pvrnn.regulator import RegulationParams
 
-LESS_CONSTRAINED = "less_constrained"
 PHASES = ("free", "interaction")
 TASK_NAMES = ("task1", "task2", "task3")
 DATA_KINDS = ("pfsm", "task3")
@@ -37,6 +45,13 @@ _FIELDS = {
     "inference": {"window": int, "iterations": int, "lr": float},
     "human": {"stiffness": float, "damping": float, "max_force": float, "seed": int},
 }
+# Fields a task file may leave out: name -> default.
+_OPTIONAL = {
+    "regulation": RegulationParams.optional_defaults(),
+    "human": {k: v for k, v in HUMAN_DEFAULTS.items() if k not in _FIELDS["human"]},
+}
+# The largest ER window accepted (its buffers grow with it; the study uses 100).
+MAX_WINDOW = 10_000
 
 
 @dataclasses.dataclass(frozen=True)
@@ -51,6 +66,7 @@ class Protocol:
     phases: tuple[str, ...]       # per network step: "free" | "interaction"
     primitives: tuple[str, ...]   # per network step: "" | "A".."D" | "less_constrained"
     path: str = ""
+    calibration: dict = dataclasses.field(default_factory=dict)  # provenance of the parameters
 
     @property
     def total_steps(self) -> int:
@@ -84,7 +100,9 @@ def _section(file, doc, name):
         if key not in sec:
             raise UserError(f"{file}: [{name}] missing field {key!r}")
         out[key] = _check_value(file, name, key, sec[key], kind)
-    unknown = sorted(set(sec) - set(_FIELDS[name]))
+    for key, default in _OPTIONAL.get(name, {}).items():
+        out[key] = _check_value(file, name, key, sec[key], type(default)) if key in sec else default
+    unknown = sorted(set(sec) - set(out))
     if unknown:
         raise UserError(f"{file}: [{name}] unknown field {unknown[0]!r}")
     return out
@@ -159,7 +177,7 @@ def load_protocol(path: str | Path) -> Protocol:
         raise UserError(f"{path}: cannot read: {e}") from None
     except tomllib.TOMLDecodeError as e:
         raise UserError(f"{path}: malformed TOML: {e}") from None
-    unknown = sorted(set(doc) - set(_FIELDS) - {"block"})
+    unknown = sorted(set(doc) - set(_FIELDS) - {"block", "calibration"})
     if unknown:
         raise UserError(f"{path}: unknown section [{unknown[0]}]")
     sec = {name: _section(path, doc, name) for name in _FIELDS}
@@ -168,33 +186,41 @@ def load_protocol(path: str | Path) -> Protocol:
         raise UserError(f"{path}: [task] name = {task['name']!r}: expected one of {', '.join(TASK_NAMES)}")
     if task["data"] not in DATA_KINDS:
         raise UserError(f"{path}: [task] data = {task['data']!r}: expected one of {', '.join(DATA_KINDS)}")
-    if sec["regulation"]["w_initial"] not in ("high", "low"):
-        raise UserError(f"{path}: [regulation] w_initial = {sec['regulation']['w_initial']!r}: expected high or low")
-    for key in ("window", "iterations"):
-        if sec["inference"][key] <= 0:
-            raise UserError(f"{path}: [inference] {key} = {sec['inference'][key]}: expected a positive integer")
-    if sec["inference"]["lr"] <= 0:
-        raise UserError(f"{path}: [inference] lr = {sec['inference']['lr']}: expected a positive number")
-    for key in ("stiffness", "damping", "max_force"):
-        if sec["human"][key] < 0:
-            raise UserError(f"{path}: [human] {key} = {sec['human'][key]}: expected a non-negative number")
-    for key in ("w_high", "w_low", "thr_low", "thr_high", "temp"):
-        if sec["regulation"][key] < 0:
-            raise UserError(f"{path}: [regulation] {key} = {sec['regulation'][key]}: expected a non-negative number")
+    check_sections(path, sec["regulation"], sec["inference"], sec["human"])
     phases, prims = _expand_blocks(path, doc.get("block"))
     return Protocol(name=task["name"], description=task["description"], data=task["data"],
                     regulation=sec["regulation"], inference=sec["inference"], human=sec["human"],
-                    phases=phases, primitives=prims, path=str(path))
+                    phases=phases, primitives=prims, path=str(path), calibration=dict(doc.get("calibration", {})))
+
+
+def check_sections(file, regulation: dict, inference: dict, human: dict) -> None:
+    """The value checks of a task's sections, one place for task files and ``--set``
+    overrides alike: a one-line UserError naming the file, the field and the value."""
+    where = f"{file}: " if file else ""
+    try:
+        RegulationParams(**regulation)
+    except UserError as e:
+        raise UserError(f"{where}[regulation] {str(e).removeprefix('regulation ')}") from None
+    for key in ("window", "iterations"):
+        if inference[key] <= 0:
+            raise UserError(f"{where}[inference] {key} = {inference[key]}: expected a positive integer")
+    if inference["window"] > MAX_WINDOW:
+        raise UserError(f"{where}[inference] window = {inference['window']}: expected at most {MAX_WINDOW}")
+    if not (inference["lr"] > 0 and inference["lr"] < float("inf")):
+        raise UserError(f"{where}[inference] lr = {inference['lr']}: expected a finite number > 0")
+    check_human_params(human, where=f"{where}[human]")
 
 
 def make_protocol(name: str, phases, primitives, human: dict, description: str = "",
-                  data: str = "task3") -> Protocol:
-    """A protocol built in code (e.g. kinesthetic recording): default regulation/inference."""
-    return Protocol(name=name, description=description, data=data,
-                    regulation={"w_high": 1.0, "w_low": 0.01, "thr_low": 0.0005, "thr_high": 0.040,
-                                "temp": 0.005, "w_initial": "high"},
-                    inference={"window": 100, "iterations": 30, "lr": 0.03},
-                    human=dict(human), phases=tuple(phases), primitives=tuple(primitives))
+                  data: str = "task3", base: str = "task3") -> Protocol:
+    """A protocol built in code (e.g. kinesthetic recording), with the regulation and
+    inference sections of the shipped task file ``base``."""
+    from torobo_sim import paths
+
+    ref = load_protocol(paths.TASKS_DIR / f"{base}.toml")
+    return Protocol(name=name, description=description, data=data, regulation=dict(ref.regulation),
+                    inference=dict(ref.inference), human=dict(human), phases=tuple(phases),
+                    primitives=tuple(primitives))
 
 
 def main(argv=None) -> int:

@@ -58,7 +58,10 @@ class Observation:
 
 class ToroboPhysics(dm_mujoco.Physics):
     """dm_control Physics whose ``step(n)`` runs n physics steps of the fused inner loop:
-    mj_step1 -> impedance controller -> scripted human -> mj_step2 (raw mujoco API)."""
+    mj_step1 -> impedance controller -> scripted human -> mj_step2 (raw mujoco API).
+
+    Named read-outs of the last ``step``: ``human_force_vec()`` (2, 3, N, world: each wrist's
+    human force, mean over the physics steps) and ``human_force()`` (2, N: its norm)."""
 
     controller: ImpedanceController | None = None
     human: ScriptedHuman | None = None
@@ -66,8 +69,16 @@ class ToroboPhysics(dm_mujoco.Physics):
     def bind(self, controller: ImpedanceController, human: ScriptedHuman) -> None:
         self.controller, self.human = controller, human
         self._m, self._d = self.model.ptr, self.data.ptr
-        self._force_sum = np.zeros((2, 3))
-        self._force_mag_sum = np.zeros(2)
+        self._force_mean = np.zeros((2, 3))
+
+    def reset_readouts(self) -> None:
+        self._force_mean[:] = 0.0
+
+    def human_force_vec(self) -> np.ndarray:
+        return self._force_mean.copy()
+
+    def human_force(self) -> np.ndarray:
+        return np.linalg.norm(self._force_mean, axis=1)
 
     def step(self, nstep: int = 1) -> None:
         m, d = self._m, self._d
@@ -80,8 +91,7 @@ class ToroboPhysics(dm_mujoco.Physics):
             ctrl(k)
             human(k)
             step2(m, d)
-        np.divide(fsum, nstep, out=self._force_sum)
-        self._force_mag_sum[:] = np.linalg.norm(self._force_sum, axis=1)
+        np.divide(fsum, nstep, out=self._force_mean)
         mujoco.mj_forward(m, d)
 
 
@@ -89,12 +99,15 @@ class ToroboTask(control.Task):
     """The protocol as a dm_control Task (see the module docstring)."""
 
     def __init__(self, protocol, human_seed: int | None = None, kinesthetic: bool = False,
-                 human_params: dict | None = None):
+                 human_params: dict | None = None, gain_scale: float = 1.0):
         self.protocol = protocol
         self.kinesthetic = bool(kinesthetic)
         hp = dict(protocol.human)
         hp.update(human_params or {})
         self.human_params = hp
+        if not (np.isfinite(gain_scale) and gain_scale > 0):
+            raise UserError(f"controller gain_scale = {gain_scale!r}: expected a finite number > 0")
+        self.gain_scale = float(gain_scale)
         self.human_seed = int(hp.get("seed", 0) if human_seed is None else human_seed)
         self.n_steps = protocol.total_steps
         self.plan, self.labels = schedule_plan(protocol.primitives, seed=self.human_seed)
@@ -108,16 +121,24 @@ class ToroboTask(control.Task):
             return self.protocol.phases[t], str(self.labels[t])
         return "free", ""
 
+    def intention(self, t: int) -> np.ndarray:
+        """The human's intended normalised 4-vector for the end of network step t (NaN
+        where it does not hold the arms)."""
+        if 0 <= t < self.n_steps:
+            return self.plan[t].copy()
+        return np.full(4, np.nan)
+
     # --- dm_control Task API -----------------------------------------------------------
-    def _bind(self, physics: ToroboPhysics):
+    def bind(self, physics: ToroboPhysics) -> None:
+        """Build the controller and the human on ``physics`` (once per physics)."""
         if self._bound is not physics:
             m, d = physics.model.ptr, physics.data.ptr
             self.controller = ImpedanceController(m, d, accel_feedforward=not self.kinesthetic)
+            self.controller.kp *= self.gain_scale
+            self.controller.kd *= self.gain_scale
             if self.kinesthetic:
                 self.controller.set_gains_observed(0.0, 0.0)
-            self.human = ScriptedHuman(m, d, stiffness=self.human_params["stiffness"],
-                                       damping=self.human_params["damping"],
-                                       max_force=self.human_params["max_force"])
+            self.human = ScriptedHuman(m, d, params={k: v for k, v in self.human_params.items() if k != "seed"})
             physics.bind(self.controller, self.human)
             self._obs_q = rm.joint_qpos_index(m, OBSERVED_JOINTS)
             self._posture = rm.hold_posture(m)
@@ -132,7 +153,7 @@ class ToroboTask(control.Task):
         return sum(int(d.warning[w].number) for w in self._bad)
 
     def initialize_episode(self, physics):
-        self._bind(physics)
+        self.bind(physics)
         d = physics.data.ptr
         d.qpos[:] = self._posture
         d.qvel[:] = 0.0
@@ -140,8 +161,7 @@ class ToroboTask(control.Task):
         mujoco.mj_forward(physics.model.ptr, d)
         self.controller.reset(self._posture)
         self.human.reset()
-        physics._force_sum[:] = 0.0
-        physics._force_mag_sum[:] = 0.0
+        physics.reset_readouts()
         self._warn0 = self._bad_count(d)
         self.step_index = 0
         self._excess = 0.0
@@ -162,13 +182,14 @@ class ToroboTask(control.Task):
         if (not np.all(np.isfinite(d.qpos)) or not np.all(np.isfinite(d.qvel))
                 or self._bad_count(d) > self._warn0):
             raise SimulationDiverged(
-                f"simulation diverged at network step {self.step_index} (t = {d.time:.3f} s): "
+                f"simulation diverged at network step {self.step_index} "
+                f"(t = {(self.step_index + 1) * rm.NETWORK_DT:.1f} s): "
                 "non-finite or unstable state")
         self._excess = self.controller.excess_torque()
         self.step_index += 1
 
     def action_spec(self, physics):
-        self._bind(physics)
+        self.bind(physics)
         return specs.BoundedArray((4,), np.float64, self._lo, self._hi, name="q_target")
 
     def get_observation(self, physics):
@@ -176,8 +197,8 @@ class ToroboTask(control.Task):
         return OrderedDict(
             q_obs=d.qpos[self._obs_q].copy(),
             excess_torque=np.float64(self._excess),
-            human_force=physics._force_mag_sum.copy(),
-            human_force_vec=physics._force_sum.copy(),
+            human_force=physics.human_force(),
+            human_force_vec=physics.human_force_vec(),
             hand_pos=d.site_xpos[self.human.site_ids].copy(),
         )
 
@@ -195,10 +216,11 @@ def make_physics() -> ToroboPhysics:
 
 
 def make_env(protocol, human_seed: int | None = None, kinesthetic: bool = False,
-             human_params: dict | None = None) -> control.Environment:
+             human_params: dict | None = None, gain_scale: float = 1.0) -> control.Environment:
     """dm_control Environment for ``protocol`` (one step = one network step = 50 physics
     steps). ``kinesthetic``: Kp = Kd = 0 on the observed joints (gravity compensation only)."""
-    task = ToroboTask(protocol, human_seed=human_seed, kinesthetic=kinesthetic, human_params=human_params)
+    task = ToroboTask(protocol, human_seed=human_seed, kinesthetic=kinesthetic, human_params=human_params,
+                      gain_scale=gain_scale)
     return control.Environment(make_physics(), task, n_sub_steps=rm.SUBSTEPS)
 
 
@@ -211,10 +233,11 @@ class Simulation:
     observed_joints = OBSERVED_JOINTS
 
     def __init__(self, protocol, human_seed: int | None = None, kinesthetic: bool = False,
-                 human_params: dict | None = None):
+                 human_params: dict | None = None, gain_scale: float = 1.0):
         self.physics = make_physics()
-        self.task = ToroboTask(protocol, human_seed=human_seed, kinesthetic=kinesthetic, human_params=human_params)
-        self.task._bind(self.physics)
+        self.task = ToroboTask(protocol, human_seed=human_seed, kinesthetic=kinesthetic, human_params=human_params,
+                               gain_scale=gain_scale)
+        self.task.bind(self.physics)
 
     def _observation(self) -> Observation:
         o = self.task.get_observation(self.physics)
@@ -235,6 +258,9 @@ class Simulation:
 
     def schedule(self, t: int) -> tuple[str, str]:
         return self.task.schedule(t)
+
+    def intention(self, t: int) -> np.ndarray:
+        return self.task.intention(t)
 
     def link_poses(self):
         return rm.link_poses(self.physics.model.ptr, self.physics.data.ptr)

@@ -1,13 +1,22 @@
-"""The scripted human: holds both forearms and pulls each toward where its own intended
-motion puts that hand.
+"""The scripted human: holds both forearms and guides each toward where its own intended
+motion puts that hand, the way a person guides a compliant arm.
 
-Per physics step, for each hand h (grasp site p_h, velocity v_h):
+Per physics step, for each hand h (grasp site p_h, velocity v_h, position error
+e_h = p*_h - p_h), ``guiding_force``:
 
-    F_h = clip_norm(K (p*_h - p_h) + D (v*_h - v_h), F_max)          spring-damper, capped
+    F_h = clip_norm((1 + K_I a_h) K e_h + D (v*_h - v_h), F_max)       guidance, capped
+    da_h/dt = ||e_h(t - tau_r)|| - a_h / tau_I                         effort, delayed, leaky
 
-applied through ``xfrc_applied`` of the site's body as the wrench of a force at the site:
-force F_h, torque (p_h - xipos_body) x F_h. The grasp also holds the forearm's orientation
-(a hand around a forearm transmits torque), a weak rotational spring-damper:
+The spring-damper is the person's arm impedance. The effort a_h is how a person raises it
+while the arm lags behind where they mean it to be: it integrates the size of the lag seen
+a reaction delay tau_r ago and relaxes with time constant tau_I. The force always points
+where the person means the hand to go, and the effort only scales it. The effort is frozen
+while the force is at its cap (no wind-up) and reset when the hand lets go. K_I = 0 gives
+the plain spring-damper.
+
+The force is applied through ``xfrc_applied`` of the site's body as the wrench of a force at
+the site: force F_h, torque (p_h - xipos_body) x F_h. The grasp also holds the forearm's
+orientation (a hand around a forearm transmits torque), a weak rotational spring-damper:
 
     M_h = clip_norm(K_rot e_h - D_rot w_h, M_max),   e_h = 1/2 sum_i r_i x r*_i
 
@@ -24,77 +33,88 @@ NaN where the human lets go (see ``torobo_sim.human.plans``).
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 from numba import njit
 
+from torobo_sim.errors import UserError
 from torobo_sim.robot import model as rm
 
-DEFAULT_STIFFNESS = 400.0  # N/m
-DEFAULT_DAMPING = 40.0     # N*s/m
-DEFAULT_MAX_FORCE = 60.0   # N
+# The human's parameters and their defaults (task files set them in [human]; see docs/robot.md
+# "The scripted human" for the reason of each value).
+DEFAULTS = {
+    "stiffness": 400.0,        # K, N/m: arm impedance of a person holding a forearm
+    "damping": 40.0,           # D, N*s/m
+    "max_force": 60.0,         # F_max, N per hand
+    "integral_gain": 0.0,      # K_I, 1/(m*s): effort gain while the arm lags (0: off)
+    "reaction_delay": 0.0,     # tau_r, s: delay of that effort
+    "integral_time": 1.0,      # tau_I, s: relaxation of that effort
+}
 GRASP_STIFFNESS = 80.0     # N*m/rad, orientation spring of the grasp
 GRASP_DAMPING = 6.0        # N*m*s/rad
 GRASP_MAX_TORQUE = 20.0     # N*m
 
 
+@njit(cache=True, inline="always")
+def _clip_norm3(x0, x1, x2, limit):
+    """clip_norm(x, L) = x * min(1, L / ||x||) for a 3-vector; returns (x0, x1, x2, clipped)."""
+    n = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+    if n > limit:
+        c = limit / n
+        return x0 * c, x1 * c, x2 * c, True
+    return x0, x1, x2, False
+
+
 @njit(cache=True)
 def _human_kernel(k, substeps, dt, active, site_xpos, xipos, xmat, cvel, site_ids, body_ids,
-                  prev_pos, p_from, p_to, r_from, r_to, stiffness, damping, max_force,
-                  k_rot, d_rot, max_torque, xfrc, force, force_sum):
-    """One physics step of F = clip_norm(K (p* - p) + D (v* - v), F_max) for both hands, written
-    into ``xfrc`` (force and torque about the body COM) and ``force`` (2, 3); adds the force
-    to ``force_sum`` (2, 3)."""
+                  prev_pos, p_from, p_to, r_from, r_to, gains, integral, delay_buf, delay_pos,
+                  xfrc, force, force_sum):
+    """One physics step of ``guiding_force`` (module docstring) and the grasp torque for both
+    hands, written into ``xfrc`` (force and torque about the body COM) and ``force`` (2, 3);
+    adds the force to ``force_sum`` (2, 3). ``gains`` = [K, D, F_max, K_I, 1/tau_I, K_rot,
+    D_rot, M_max]; ``integral`` (2,) the efforts a_h; ``delay_buf`` (2, n_delay + 1) holds
+    the last lags ||e_h||, ring index ``delay_pos[0]``."""
     frac = k / substeps
+    stiffness, damping, max_force, k_i, leak = gains[0], gains[1], gains[2], gains[3], gains[4]
+    k_rot, d_rot, max_torque = gains[5], gains[6], gains[7]
+    n_buf = delay_buf.shape[1]
+    slot = delay_pos[0]
     for h in range(2):
         s = site_ids[h]
         b = body_ids[h]
-        f0 = 0.0
-        f1 = 0.0
-        f2 = 0.0
+        f0 = f1 = f2 = 0.0
+        m0 = m1 = m2 = 0.0
         if active:
             v0 = (site_xpos[s, 0] - prev_pos[h, 0]) / dt
             v1 = (site_xpos[s, 1] - prev_pos[h, 1]) / dt
             v2 = (site_xpos[s, 2] - prev_pos[h, 2]) / dt
-            t0 = p_from[h, 0] + frac * (p_to[h, 0] - p_from[h, 0])
-            t1 = p_from[h, 1] + frac * (p_to[h, 1] - p_from[h, 1])
-            t2 = p_from[h, 2] + frac * (p_to[h, 2] - p_from[h, 2])
+            e0 = p_from[h, 0] + frac * (p_to[h, 0] - p_from[h, 0]) - site_xpos[s, 0]
+            e1 = p_from[h, 1] + frac * (p_to[h, 1] - p_from[h, 1]) - site_xpos[s, 1]
+            e2 = p_from[h, 2] + frac * (p_to[h, 2] - p_from[h, 2]) - site_xpos[s, 2]
             w0 = (p_to[h, 0] - p_from[h, 0]) / (substeps * dt)
             w1 = (p_to[h, 1] - p_from[h, 1]) / (substeps * dt)
             w2 = (p_to[h, 2] - p_from[h, 2]) / (substeps * dt)
-            f0 = stiffness * (t0 - site_xpos[s, 0]) + damping * (w0 - v0)
-            f1 = stiffness * (t1 - site_xpos[s, 1]) + damping * (w1 - v1)
-            f2 = stiffness * (t2 - site_xpos[s, 2]) + damping * (w2 - v2)
-            n = np.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
-            if n > max_force:
-                c = max_force / n
-                f0 *= c
-                f1 *= c
-                f2 *= c
-        m0 = 0.0
-        m1 = 0.0
-        m2 = 0.0
-        if active:
-            e0 = 0.0
-            e1 = 0.0
-            e2 = 0.0
+            g = stiffness * (1.0 + k_i * integral[h])
+            f0, f1, f2, capped = _clip_norm3(g * e0 + damping * (w0 - v0), g * e1 + damping * (w1 - v1),
+                                             g * e2 + damping * (w2 - v2), max_force)
+            # the lag of tau_r ago leaves the ring as the newest enters it
+            old = (slot + 1) % n_buf
+            delay_buf[h, slot] = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+            if not capped:
+                integral[h] += dt * (delay_buf[h, old] - leak * integral[h])
+            a0 = a1 = a2 = 0.0
             for i in range(3):  # e = 1/2 sum_i r_i x r*_i (columns of actual / intended)
-                a0, a1, a2 = xmat[b, i], xmat[b, 3 + i], xmat[b, 6 + i]
-                c0 = r_from[h, i] + frac * (r_to[h, i] - r_from[h, i])
-                c1 = r_from[h, 3 + i] + frac * (r_to[h, 3 + i] - r_from[h, 3 + i])
-                c2 = r_from[h, 6 + i] + frac * (r_to[h, 6 + i] - r_from[h, 6 + i])
-                e0 += 0.5 * (a1 * c2 - a2 * c1)
-                e1 += 0.5 * (a2 * c0 - a0 * c2)
-                e2 += 0.5 * (a0 * c1 - a1 * c0)
-            m0 = k_rot * e0 - d_rot * cvel[b, 0]
-            m1 = k_rot * e1 - d_rot * cvel[b, 1]
-            m2 = k_rot * e2 - d_rot * cvel[b, 2]
-            n = np.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
-            if n > max_torque:
-                c = max_torque / n
-                m0 *= c
-                m1 *= c
-                m2 *= c
+                c0, c1, c2 = xmat[b, i], xmat[b, 3 + i], xmat[b, 6 + i]
+                d0 = r_from[h, i] + frac * (r_to[h, i] - r_from[h, i])
+                d1 = r_from[h, 3 + i] + frac * (r_to[h, 3 + i] - r_from[h, 3 + i])
+                d2 = r_from[h, 6 + i] + frac * (r_to[h, 6 + i] - r_from[h, 6 + i])
+                a0 += 0.5 * (c1 * d2 - c2 * d1)
+                a1 += 0.5 * (c2 * d0 - c0 * d2)
+                a2 += 0.5 * (c0 * d1 - c1 * d0)
+            m0, m1, m2, _ = _clip_norm3(k_rot * a0 - d_rot * cvel[b, 0], k_rot * a1 - d_rot * cvel[b, 1],
+                                        k_rot * a2 - d_rot * cvel[b, 2], max_torque)
         r0 = site_xpos[s, 0] - xipos[b, 0]
         r1 = site_xpos[s, 1] - xipos[b, 1]
         r2 = site_xpos[s, 2] - xipos[b, 2]
@@ -113,23 +133,43 @@ def _human_kernel(k, substeps, dt, active, site_xpos, xipos, xmat, cvel, site_id
         prev_pos[h, 0] = site_xpos[s, 0]
         prev_pos[h, 1] = site_xpos[s, 1]
         prev_pos[h, 2] = site_xpos[s, 2]
+    if active:
+        delay_pos[0] = (slot + 1) % n_buf
+
+
+def check_human_params(params: dict, where: str = "[human]") -> dict:
+    """The human's parameters (``DEFAULTS`` filled in) as floats, each finite and >= 0
+    (``integral_time`` > 0); a one-line UserError names the field and value otherwise."""
+    out = dict(DEFAULTS)
+    for key, value in params.items():
+        if key == "seed":
+            continue
+        if key not in DEFAULTS:
+            raise UserError(f"{where} unknown field {key!r}: expected one of {', '.join(DEFAULTS)}, seed")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+            raise UserError(f"{where} {key} = {value!r}: expected a finite number >= 0")
+        out[key] = float(value)
+    if out["integral_time"] <= 0:
+        raise UserError(f"{where} integral_time = {out['integral_time']!r}: expected a number > 0")
+    return out
 
 
 class ScriptedHuman:
     """The human acting on one MjData. Per network step call ``set_intention(x)`` (x: the
     intended normalised observed-joint angles at the end of the step, or None to let go);
-    per physics step call ``physics_step(k)`` after ``mj_step1``."""
+    per physics step call ``physics_step(k)`` after ``mj_step1``. ``params``: the [human]
+    fields of ``DEFAULTS`` (checked by ``check_human_params``)."""
 
-    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData,
-                 stiffness: float = DEFAULT_STIFFNESS, damping: float = DEFAULT_DAMPING,
-                 max_force: float = DEFAULT_MAX_FORCE, grasp_stiffness: float = GRASP_STIFFNESS,
-                 grasp_damping: float = GRASP_DAMPING, grasp_max_torque: float = GRASP_MAX_TORQUE):
-        for name, v in (("stiffness", stiffness), ("damping", damping), ("max_force", max_force)):
-            if not np.isfinite(v) or v < 0:
-                raise ValueError(f"human {name} {v}: must be a non-negative number")
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, params: dict | None = None,
+                 grasp_stiffness: float = GRASP_STIFFNESS, grasp_damping: float = GRASP_DAMPING,
+                 grasp_max_torque: float = GRASP_MAX_TORQUE):
+        p = check_human_params(params or {})
+        self.params = p
         self.model, self.data = model, data
-        self.stiffness, self.damping, self.max_force = float(stiffness), float(damping), float(max_force)
-        self.k_rot, self.d_rot, self.max_torque = float(grasp_stiffness), float(grasp_damping), float(grasp_max_torque)
+        self.stiffness, self.damping, self.max_force = p["stiffness"], p["damping"], p["max_force"]
+        self.gains = np.array([p["stiffness"], p["damping"], p["max_force"], p["integral_gain"],
+                               1.0 / p["integral_time"], grasp_stiffness, grasp_damping, grasp_max_torque])
+        n_delay = int(round(p["reaction_delay"] / rm.PHYSICS_DT))
         self.site_ids = np.array([model.site(s).id for s in rm.HAND_SITES])
         self.body_ids = np.array([model.site_bodyid[i] for i in self.site_ids])
         self._fk = mujoco.MjData(model)
@@ -142,15 +182,26 @@ class ScriptedHuman:
         self.prev_pos = np.zeros((2, 3))
         self.p_from = np.zeros((2, 3))
         self.p_to = np.zeros((2, 3))
+        self.integral = np.zeros(2)                  # the efforts a_h (m*s)
+        self.delay_buf = np.zeros((2, n_delay + 1))  # the last tau_r of lags ||e_h|| (m)
+        self.delay_pos = np.zeros(1, dtype=np.int64)
         self.force = np.zeros((2, 3))
         self.force_sum = np.zeros((2, 3))  # summed over physics steps; the caller zeroes it
         self.active = False
+        self.intention = None  # the normalised 4-vector set for the current step (None: let go)
+
+    def _release(self) -> None:
+        self.active = False
+        self.intention = None
+        self.integral[:] = 0.0
+        self.delay_buf[:] = 0.0
+        self.delay_pos[0] = 0
 
     def reset(self) -> None:
         """Let go; velocities restart from the current (forwarded) site positions."""
         self.prev_pos[:] = self._site_xpos[self.site_ids]
         self.force[:] = 0.0
-        self.active = False
+        self._release()
         self._xfrc[self.body_ids] = 0.0
 
     def intended_hand_positions(self, x: np.ndarray) -> np.ndarray:
@@ -168,7 +219,7 @@ class ScriptedHuman:
         """Intended observed angles (normalised) at the end of the coming network step, or
         None: let go."""
         if x is None or not np.all(np.isfinite(x)):
-            self.active = False
+            self._release()
             return
         p = self.intended_hand_positions(x)
         r = self._fk.xmat[self.body_ids]
@@ -177,10 +228,10 @@ class ScriptedHuman:
         self.p_to[:] = p
         self.r_to[:] = r
         self.active = True
+        self.intention = np.asarray(x, dtype=float).copy()
 
     def physics_step(self, k: int) -> None:
         _human_kernel(k, rm.SUBSTEPS, rm.PHYSICS_DT, self.active, self._site_xpos, self._xipos,
                       self._xmat, self._cvel, self.site_ids, self.body_ids, self.prev_pos,
-                      self.p_from, self.p_to, self.r_from, self.r_to, self.stiffness,
-                      self.damping, self.max_force, self.k_rot, self.d_rot, self.max_torque,
-                      self._xfrc, self.force, self.force_sum)
+                      self.p_from, self.p_to, self.r_from, self.r_to, self.gains, self.integral,
+                      self.delay_buf, self.delay_pos, self._xfrc, self.force, self.force_sum)

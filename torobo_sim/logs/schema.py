@@ -6,13 +6,22 @@ Channels of one run's MCAP file:
 - ``/torobo/states`` ``torobo_sim.LatentStates``: the PV-RNN's deterministic states per step.
 - ``/tf``            ``foxglove.FrameTransforms``: every link's pose in ``world`` per step.
 
-Metadata record ``run``: config, task file, seeds, model checksums, package version.
+Metadata record ``run``: config, task file, seeds, model checksums, package version and
+``log_schema`` (``LOG_SCHEMA``).
+
+Row t of ``/torobo/step`` is the network step t: what the network saw and decided at t
+(X_t, w_t, its target) and the consequence of that decision, the env step that executed
+row t's target (excess torque, human force, human share, and X_{t+1} in ``pred_error``).
 """
 
 from __future__ import annotations
 
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
+# Version of the step record's layout and meaning. 2: excess torque and human force moved
+# to the row of the target they answer (schema 1 logged them one row late); p_switch,
+# x_human, recon_error_avg_pre, human_share and regulator_input added.
+LOG_SCHEMA = 2
 STEP_TOPIC = "/torobo/step"
 STATES_TOPIC = "/torobo/states"
 TF_TOPIC = "/tf"
@@ -38,13 +47,18 @@ STEP_FIELDS = (
     ("kl_l1", F.TYPE_DOUBLE, _SCALAR, "raw KL, bottom layer, newest step"),
     ("kl_l2", F.TYPE_DOUBLE, _SCALAR, "raw KL, top layer, newest step"),
     ("pred_error", F.TYPE_DOUBLE, _SCALAR, "mean |x_pred - X_{t+1}| over 4 dims (NaN on the last step)"),
-    ("excess_torque", F.TYPE_DOUBLE, _SCALAR, "controller excess torque (N*m)"),
-    ("human_force", F.TYPE_DOUBLE, _SCALAR, "sum of the human's force magnitudes at both wrists (N)"),
-    ("human_force_vec", F.TYPE_DOUBLE, _REPEATED, "human force at left, right wrist (6, N, world)"),
-    ("hand_pos", F.TYPE_DOUBLE, _REPEATED, "left, right wrist site positions (6, m, world)"),
+    ("excess_torque", F.TYPE_DOUBLE, _SCALAR, "controller excess torque over the env step that executed this row's target (N*m)"),
+    ("human_force", F.TYPE_DOUBLE, _SCALAR, "sum of the human's force magnitudes at both wrists over that env step (N)"),
+    ("human_force_vec", F.TYPE_DOUBLE, _REPEATED, "human force at left, right wrist over that env step (6, N, world)"),
+    ("hand_pos", F.TYPE_DOUBLE, _REPEATED, "left, right wrist site positions at the observation (6, m, world)"),
     ("free_energy", F.TYPE_DOUBLE, _SCALAR, "window free energy after ER"),
     ("er_iterations", F.TYPE_UINT32, _SCALAR, "ER iterations run this step"),
     ("q_true", F.TYPE_DOUBLE, _REPEATED, "true joint angles (4, rad); differs from q_obs under sensor faults"),
+    ("p_switch", F.TYPE_DOUBLE, _SCALAR, "probability of a regime transition the regulator used for w_{t+1}"),
+    ("x_human", F.TYPE_DOUBLE, _REPEATED, "the human's intended X for the end of this step (4, normalised; NaN: no contact)"),
+    ("recon_error_avg_pre", F.TYPE_DOUBLE, _SCALAR, "E_r over the window as it stood before this step's ER"),
+    ("human_share", F.TYPE_DOUBLE, _SCALAR, "share of the target-to-intent gap the human imposed in this step (NaN: no gap)"),
+    ("regulator_input", F.TYPE_DOUBLE, _SCALAR, "the E_r the regulator read (recon_error_avg, or its online form)"),
 )
 STATES_FIELDS = (
     ("step", F.TYPE_UINT32, _SCALAR, "network step index"),

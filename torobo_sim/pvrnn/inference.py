@@ -43,6 +43,7 @@ class ERResult:
     recon_window: np.ndarray  # (T, 4) posterior reconstruction of the window
     recon_error: float  # newest step's ||x - x_bar||^2
     recon_error_avg: float  # E_r: window mean of ||x - x_bar||^2
+    recon_error_avg_pre: float  # E_r of the window as it stood before this step's iterations
     kl: np.ndarray  # (2,) raw KL per layer at the newest step [l1 bottom, l2 top]
     kl_window: np.ndarray  # (2,) window mean of the raw KL per layer
     prediction: np.ndarray  # (n_predict, 4) prior rollout past the window, normalised
@@ -141,6 +142,17 @@ class ErrorRegression:
             out[k] = np.tanh(fw.Wo @ d1 + fw.bo)
         return out
 
+    def _window_error(self, w) -> float:
+        """E_r of the window's current A (the new step's A from its prior), before ER."""
+        T, a, eps, x = self.T, self.a[:self.T], self.eps[:self.T], self.x[:self.T]
+        if self.fast is not None:
+            self.fast.loss(a, eps, x, self.state0, self.t0, (w, w))
+            return float(self.fast.buf.rec[:T].mean())
+        with torch.no_grad():
+            _, out = reference_window(self.model, torch.as_tensor(a), torch.as_tensor(eps), torch.as_tensor(x),
+                                      self.state0, self.t0, (w, w))
+            return float(reconstruction_error(torch.as_tensor(x), out["x_bar"][0]).mean())
+
     def _optimise(self, w):
         """Run the iterations; returns (F0, F1, x_bar, rec, kl, h1, d1, h2, d2) of the final pass."""
         T, a, eps, x = self.T, self.a[:self.T], self.eps[:self.T], self.x[:self.T]
@@ -198,12 +210,14 @@ class ErrorRegression:
         self.eps[i] = self.rng.standard_normal(self.Z1 + self.Z2) if self.sample else 0.0
         self.x[i] = x_t
         self.T += 1
+        e_r_pre = self._window_error(float(w))
         F0, F1, xb, rec, kl, h1, d1, h2, d2 = self._optimise(float(w))
         T = self.T
         self.first_state = (h1[0].copy(), d1[0].copy(), h2[0].copy(), d2[0].copy())
         self.last_state = (h1[T - 1].copy(), d1[T - 1].copy(), h2[T - 1].copy(), d2[T - 1].copy())
         pred = self.prior_rollout(self.last_state, self.n_predict)
         res = ERResult(recon_window=xb, recon_error=float(rec[-1]), recon_error_avg=float(rec.mean()),
+                       recon_error_avg_pre=e_r_pre,
                        kl=kl[-1].copy(), kl_window=kl.mean(0), prediction=pred,
                        d_l1=self.last_state[1].copy(), d_l2=self.last_state[3].copy(),
                        free_energy_before=float(F0), free_energy_after=float(F1), w=float(w), t=self.t)

@@ -1,4 +1,5 @@
-"""Meta-prior regulation (method.md section 3): two-threshold hysteresis with a temperature.
+"""Meta-prior regulation (docs/method.md, "Meta-prior regulation"): two-threshold
+hysteresis with a temperature.
 
 After ER at step t, E_r(t) (the window-mean reconstruction error, ERResult.recon_error_avg)
 decides the meta-prior of the NEXT step (same value on both layers):
@@ -10,18 +11,30 @@ One transition is sampled per step from a seeded numpy Generator. Policies: ``ad
 (the rule above), ``fixed-high`` and ``fixed-low`` (baselines, w never changes), and
 ``graded`` (beyond the study: a continuum of w between w_L and w_H, see
 ``graded_meta_prior``).
+
+Two options the study's rule lacks, off by default (see ``RegulationParams``):
+
+- ``min_dwell`` (refractory steps): no transition is sampled until the current regime has
+  lasted that many steps;
+- ``er_signal = "online"``: the regulator reads ``online_window_error``, the window mean of
+  each step's reconstruction error as it was when that step was the newest, instead of the
+  window re-fitted under the current w (``"refit"``, the study's E_r).
+
+The parameter values of a task live in its task file (``tasks/*.toml``, [regulation]).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections import deque
+from dataclasses import dataclass, fields
 
 import numpy as np
 
 from torobo_sim.errors import UserError
+from torobo_sim.policies import POLICIES
 
-POLICIES = ("adaptive", "fixed-high", "fixed-low", "graded")
+ER_SIGNALS = ("refit", "online")
 
 
 @dataclass(frozen=True)
@@ -32,16 +45,36 @@ class RegulationParams:
     thr_high: float
     temp: float
     w_initial: str = "high"  # 'high' or 'low'
+    min_dwell: int = 0       # refractory steps after a transition (0: the study's rule)
+    er_signal: str = "refit"  # 'refit' (the study's E_r) or 'online'
 
     def __post_init__(self):
+        for f in ("w_high", "w_low", "thr_low", "thr_high", "temp"):
+            v = getattr(self, f)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise UserError(f"regulation {f} = {v!r}: expected a finite number >= 0")
+        if not self.w_low > 0 or not self.w_high > self.w_low:
+            raise UserError(f"regulation w_low = {self.w_low!r}, w_high = {self.w_high!r}: expected 0 < w_low < w_high")
+        if not self.thr_high > self.thr_low:
+            raise UserError(f"regulation thr_low = {self.thr_low!r}, thr_high = {self.thr_high!r}: "
+                            "expected thr_low < thr_high")
         if self.w_initial not in ("high", "low"):
-            raise UserError(f"w_initial must be 'high' or 'low', got {self.w_initial!r}")
+            raise UserError(f"regulation w_initial = {self.w_initial!r}: expected 'high' or 'low'")
         if not self.temp > 0:
-            raise UserError(f"temp must be > 0, got {self.temp}")
+            raise UserError(f"regulation temp = {self.temp!r}: expected a number > 0")
+        if isinstance(self.min_dwell, bool) or not isinstance(self.min_dwell, int) or self.min_dwell < 0:
+            raise UserError(f"regulation min_dwell = {self.min_dwell!r}: expected an integer >= 0")
+        if self.er_signal not in ER_SIGNALS:
+            raise UserError(f"regulation er_signal = {self.er_signal!r}: expected one of {', '.join(ER_SIGNALS)}")
 
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
 
-TASK12 = RegulationParams(w_high=1.0, w_low=0.01, thr_low=0.0005, thr_high=0.040, temp=0.005)
-TASK3 = RegulationParams(w_high=1.0, w_low=0.001, thr_low=0.005, thr_high=0.040, temp=0.001)
+    @classmethod
+    def optional_defaults(cls) -> dict:
+        """The fields a task file may leave out, with their defaults."""
+        return {f.name: f.default for f in fields(cls) if f.name in ("min_dwell", "er_signal")}
 
 
 def sigmoid(u: float) -> float:
@@ -78,10 +111,20 @@ def regime_threshold(p: RegulationParams) -> float:
     return math.sqrt(p.w_high * p.w_low)
 
 
-class MetaPriorRegulator:
-    """``.w`` is the meta-prior for the current step; ``.update(E_r)`` returns the next step's."""
+def online_window_error(newest_errors) -> float:
+    """E_r^online(t) = (1/T) sum_{tau = t-T+1 .. t} ||X_tau - X_bar_tau^(tau)||^2: the window
+    mean of each step's reconstruction error as ER left it when that step was the newest
+    (X_bar_tau^(tau)), so a change of w does not re-fit the past."""
+    return float(np.mean(newest_errors))
 
-    def __init__(self, params: RegulationParams, policy: str = "adaptive", seed: int = 0):
+
+class MetaPriorRegulator:
+    """``.w`` is the meta-prior for the current step; ``.update(E_r, e_t)`` returns the next
+    step's, ``.p_switch`` the transition probability it used and ``.signal`` the E_r it read.
+
+    ``window``: T_W, used by ``er_signal = "online"``."""
+
+    def __init__(self, params: RegulationParams, policy: str = "adaptive", seed: int = 0, window: int = 100):
         if policy not in POLICIES:
             raise UserError(f"unknown meta-prior policy {policy!r}: expected one of {', '.join(POLICIES)}")
         self.params, self.policy, self.seed = params, policy, int(seed)
@@ -93,6 +136,10 @@ class MetaPriorRegulator:
         else:
             self.high = params.w_initial == "high"
         self._w = params.w_high if self.high else params.w_low
+        self.dwell = 0  # steps the current regime has lasted
+        self.p_switch = 0.0
+        self.signal = float("nan")
+        self._newest = deque(maxlen=int(window))
 
     @property
     def w(self) -> float:
@@ -102,19 +149,33 @@ class MetaPriorRegulator:
     def regime(self) -> str:
         return "high" if self.high else "low"
 
-    def update(self, e_r: float) -> float:
-        """Sample the transition from E_r(t); returns (and becomes) the w of step t+1."""
+    def update(self, e_r: float, recon_error: float | None = None) -> float:
+        """Sample the transition from E_r(t) (``e_r``, the re-fitted window mean) or, with
+        ``er_signal = "online"``, from ``online_window_error`` of the newest-step errors
+        ``recon_error``; returns (and becomes) the w of step t+1."""
         if not math.isfinite(e_r):
             raise UserError(f"E_r must be finite, got {e_r}")
+        if recon_error is not None:
+            self._newest.append(float(recon_error))
+        if self.params.er_signal == "online":
+            if recon_error is None:
+                raise UserError("er_signal = 'online' needs the newest step's reconstruction error")
+            e_r = online_window_error(self._newest)
+        self.signal = float(e_r)
+        was_high = self.high
+        self.dwell += 1
         if self.policy == "adaptive":
+            self.p_switch = p_high_to_low(e_r, self.params) if self.high else p_low_to_high(e_r, self.params)
+            if self.dwell < self.params.min_dwell:
+                self.p_switch = 0.0
             u = self.rng.random()
-            if self.high:
-                if u < p_high_to_low(e_r, self.params):
-                    self.high = False
-            elif u < p_low_to_high(e_r, self.params):
-                self.high = True
+            if u < self.p_switch:
+                self.high = not self.high
             self._w = self.params.w_high if self.high else self.params.w_low
         elif self.policy == "graded":
             self._w = graded_meta_prior(e_r, self.params)
             self.high = self._w >= regime_threshold(self.params)
+            self.p_switch = float(self.high != was_high)
+        if self.high != was_high:
+            self.dwell = 0
         return self.w

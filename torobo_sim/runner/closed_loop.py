@@ -10,12 +10,18 @@ Each network step t, in this order:
 5. take the prior's one-step prediction as the next target q*;
 6. step the environment, in which the human acts as the task schedule says.
 
-Row t of the log is written when X_{t+1} arrives, so that its ``pred_error`` compares the
-prediction made at t with an observation the network had not seen.
+Row t of the log is written when X_{t+1} arrives. It holds what was seen and decided at t
+and the consequence of that decision: the excess torque and human force of step 6, the
+human's share of the gap between the target and its intent, and ``pred_error``, which
+compares the prediction made at t with an observation the network had not seen.
+
+``build_episode`` checks every input and builds the parts (nothing is written);
+``run_loop`` runs them into a log writer; ``run_episode`` does both.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import re
 import time
 from dataclasses import dataclass, field
@@ -26,12 +32,15 @@ import numpy as np
 from torobo_sim import __version__, paths
 from torobo_sim.errors import UserError
 from torobo_sim.fileio import check_output_path, sha256_file
+from torobo_sim.logs.schema import LOG_SCHEMA
 from torobo_sim.logs.writer import RunLogWriter
-from torobo_sim.pvrnn.regulator import POLICIES
-
-STUDY_POLICIES = ("adaptive", "fixed-high", "fixed-low")  # what `experiment` runs unless told
+from torobo_sim.policies import POLICIES
 from torobo_sim.robot.joints import denormalise, normalise
 from torobo_sim.runner.sensors import JointSensors
+
+# Below this gap (normalised units, Euclidean over the 4 observed joints) between the target
+# and the human's intent, the human's share of it is undefined (NaN).
+SHARE_MIN_GAP = 0.05
 
 
 def resolve_task(task: str | Path) -> Path:
@@ -59,9 +68,8 @@ class EpisodeResult:
 
 
 def apply_overrides(protocol, overrides: dict | None):
-    """Protocol with ``{"section.key": value}`` overrides applied (e.g. ``human.stiffness``)."""
-    import dataclasses
-
+    """Protocol with ``{"section.key": value}`` overrides applied (e.g. ``human.stiffness``),
+    checked by the same rules as a task file."""
     if not overrides:
         return protocol
     sections = {}
@@ -75,7 +83,14 @@ def apply_overrides(protocol, overrides: dict | None):
             raise UserError(f"override {key!r}: [{section}] has no field {name!r} "
                             f"(expected one of {', '.join(sorted(current))})")
         sections.setdefault(section, dict(current))[name] = _same_type(key, current[name], value)
-    return dataclasses.replace(protocol, **sections)
+    out = dataclasses.replace(protocol, **sections)
+    from torobo_sim.env.protocol import check_sections
+
+    try:
+        check_sections("", out.regulation, out.inference, out.human)
+    except UserError as e:
+        raise UserError(f"override: {e}") from None
+    return out
 
 
 def split_overrides(protocol, overrides: dict):
@@ -92,6 +107,9 @@ def split_overrides(protocol, overrides: dict):
     if bad:
         raise UserError(f"override controller.{bad[0]}: expected one of {', '.join(CONTROLLER_OPTIONS)}")
     JointSensors.from_options(0, runner["sensor"])  # validates
+    for key, value in runner["controller"].items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not (np.isfinite(value) and value > 0):
+            raise UserError(f"override controller.{key}={value!r}: expected a finite number > 0")
     return apply_overrides(protocol, task_file), runner["controller"], runner["sensor"]
 
 
@@ -111,24 +129,39 @@ def _same_type(key: str, current, value):
     return value
 
 
-def run_episode(task, model_path, policy: str = "adaptive", seed: int = 0, steps: int | None = None,
-                out_path=None, force: bool = False, overrides: dict | None = None,
-                progress=None, log_transforms: bool = True) -> EpisodeResult:
-    """Run one model through one task and log it to ``out_path`` (MCAP).
+@dataclass
+class Episode:
+    """One checked, built episode: its protocol, parts and log metadata (nothing written)."""
 
-    Everything that can be checked is checked before the log is created; a simulator
-    failure discards the partial log; SIGINT/SIGTERM end the run after the current step
-    with a finished, valid log. ``progress`` is an optional callable(step, total).
-    """
+    protocol: object
+    total: int
+    seeds: dict
+    sim: object
+    er: object
+    regulator: object
+    sensors: JointSensors
+    metadata: dict
+    out_path: Path
+    force: bool
+
+
+def episode_seeds(seed: int, protocol) -> dict:
+    """Every random stream of a run, derived from its one seed (recorded in the log)."""
+    return {"run": int(seed), "regulator": int(seed), "inference": int(seed) + 1,
+            "human": int(protocol.human.get("seed", 0)) + int(seed), "sensor": int(seed) + 2}
+
+
+def build_episode(task, model_path, policy: str = "adaptive", seed: int = 0, steps: int | None = None,
+                  out_path=None, force: bool = False, overrides: dict | None = None) -> Episode:
+    """Check every input (one-line UserErrors) and build the episode's parts."""
     from torobo_sim.env.protocol import LESS_CONSTRAINED, load_protocol
     from torobo_sim.pvrnn.checkpoint import load_model
     from torobo_sim.pvrnn.inference import ErrorRegression
     from torobo_sim.pvrnn.regulator import MetaPriorRegulator, RegulationParams
     from torobo_sim.runner import environment
-    from torobo_sim.runner.interrupt import StopFlag
 
-    if int(seed) < 0:
-        raise UserError(f"--seed {seed}: must be a non-negative integer")
+    if isinstance(seed, bool) or int(seed) < 0:
+        raise UserError(f"seed {seed}: must be a non-negative integer")
     if policy not in POLICIES:
         raise UserError(f"unknown policy {policy!r}: expected one of {', '.join(POLICIES)}")
     task_file = resolve_task(task)
@@ -141,71 +174,104 @@ def run_episode(task, model_path, policy: str = "adaptive", seed: int = 0, steps
                         f"but {protocol.name} needs a model trained on {protocol.data!r}")
     total = protocol.total_steps if steps is None else int(steps)
     if total <= 0:
-        raise UserError(f"--steps {steps}: must be positive")
+        raise UserError(f"steps {steps}: must be positive")
     out_path = check_output_path(out_path, force)
-
-    seeds = {"run": int(seed), "regulator": int(seed), "inference": int(seed) + 1,
-             "human": int(protocol.human.get("seed", 0)) + int(seed), "sensor": int(seed) + 2}
+    seeds = episode_seeds(seed, protocol)
     sensors = JointSensors.from_options(seeds["sensor"], sensor)
     if LESS_CONSTRAINED in protocol.primitives and seeds["human"] in recording_seeds():
-        raise UserError(f"--seed {seed}: the human's seed {seeds['human']} is that of a kinesthetic training "
+        raise UserError(f"seed {seed}: the human's seed {seeds['human']} is that of a kinesthetic training "
                         "recording; a Task 3 run must not replay its training data, choose another seed")
     sim = environment.make(protocol, seeds["human"], controller=controller)
-    er = ErrorRegression(model, window=int(protocol.inference["window"]),
-                         iterations=int(protocol.inference["iterations"]),
+    window = int(protocol.inference["window"])
+    er = ErrorRegression(model, window=window, iterations=int(protocol.inference["iterations"]),
                          lr=float(protocol.inference["lr"]), seed=seeds["inference"])
-    params = RegulationParams(**protocol.regulation)
-    regulator = MetaPriorRegulator(params, policy=policy, seed=seeds["regulator"])
+    regulator = MetaPriorRegulator(RegulationParams(**protocol.regulation), policy=policy,
+                                   seed=seeds["regulator"], window=window)
+    task_text = task_file.read_text()
     metadata = {
-        "task": protocol.name, "task_file": task_file.read_text(), "task_path": str(task_file),
+        "task": protocol.name, "task_file": task_text, "task_path": str(task_file),
         "model": model_path.stem, "model_path": str(model_path), "model_sha256": sha256_file(model_path),
         "model_data": meta.get("data"), "policy": policy, "seed": int(seed), "seeds": seeds,
         "steps": total, "regulation": protocol.regulation, "inference": protocol.inference,
-        "human": protocol.human, "overrides": overrides, "version": __version__,
+        "human": protocol.human, "overrides": overrides, "version": __version__, "log_schema": LOG_SCHEMA,
         "network_hz": sim.network_hz, "physics_hz": sim.physics_hz,
         "observed_joints": list(sim.observed_joints),
     }
-    writer = RunLogWriter(out_path, metadata, force=force)
-    writer.add_metadata("geometry", {"geoms": sim.geometry()})
+    return Episode(protocol=protocol, total=total, seeds=seeds, sim=sim, er=er, regulator=regulator,
+                   sensors=sensors, metadata=metadata, out_path=out_path, force=force)
 
-    t0 = time.perf_counter()
+
+def run_loop(ep: Episode, writer: RunLogWriter, stop, progress=None, log_transforms: bool = True) -> tuple[int, int]:
+    """Run ``ep`` to its end (or until ``stop.stopped``), one log row per network step;
+    returns (rows written, regime switches)."""
+    sim, er, regulator, sensors = ep.sim, ep.er, ep.regulator, ep.sensors
     pending = None
-    done = 0
-    switches = 0
+    done = switches = 0
+    obs = sim.reset()
+    for t in range(ep.total + 1):
+        q_seen = sensors.read(obs.q, t)
+        x_t = normalise(q_seen)
+        if pending is not None:  # row t - 1 is complete: its step has run
+            pending.update(consequence(pending, obs, x_t))
+            writer.write_step(pending)
+            done += 1
+            if progress:
+                progress(done, ep.total)
+        if t == ep.total or stop.stopped:
+            break
+        w_t, regime_t = regulator.w, regulator.regime
+        res = er.step(x_t, w_t)
+        regulator.update(res.recon_error_avg, res.recon_error)  # the w of step t + 1
+        switches += int(regulator.regime != regime_t)
+        x_pred = np.asarray(res.prediction[0], dtype=float)
+        q_target = denormalise(x_pred)
+        phase, primitive = sim.schedule(t)
+        pending = {
+            "step": t, "time": obs.time, "phase": phase, "primitive": primitive, "w": w_t,
+            "q_obs": q_seen, "q_true": obs.q, "q_target": q_target, "x_obs": x_t, "x_pred": x_pred,
+            "x_recon": res.recon_window[-1], "recon_error": res.recon_error,
+            "recon_error_avg": res.recon_error_avg, "recon_error_avg_pre": res.recon_error_avg_pre,
+            "regulator_input": regulator.signal, "p_switch": regulator.p_switch,
+            "kl_l1": res.kl[0], "kl_l2": res.kl[1], "x_human": sim.intention(t), "hand_pos": obs.hand_pos,
+            "free_energy": res.free_energy_after, "er_iterations": er.iterations,
+        }
+        writer.write_states(t, obs.time, w_t, res.d_l1, res.d_l2)
+        if log_transforms:
+            writer.write_transforms(t, obs.time, *sim.link_poses())
+        obs = sim.step(q_target)
+    return done, switches
+
+
+def consequence(row: dict, obs_next, x_next: np.ndarray) -> dict:
+    """The fields of row t that the env step executing its target produced: excess torque,
+    human force, the human's share of the gap, and the prospective prediction error."""
+    return {
+        "excess_torque": obs_next.excess_torque, "human_force": float(np.sum(obs_next.human_force)),
+        "human_force_vec": obs_next.human_force_vec,
+        "human_share": human_share(row["x_pred"], row["x_human"], normalise(obs_next.q)),
+        "pred_error": prospective_prediction_error(row["x_pred"], x_next),
+    }
+
+
+def run_episode(task, model_path, policy: str = "adaptive", seed: int = 0, steps: int | None = None,
+                out_path=None, force: bool = False, overrides: dict | None = None,
+                progress=None, log_transforms: bool = True) -> EpisodeResult:
+    """Run one model through one task and log it to ``out_path`` (MCAP).
+
+    Everything that can be checked is checked before the log is created; a simulator
+    failure discards the partial log; SIGINT/SIGTERM end the run after the current step
+    with a finished, valid log. ``progress`` is an optional callable(step, total).
+    """
+    from torobo_sim.runner.interrupt import StopFlag
+
+    ep = build_episode(task, model_path, policy=policy, seed=seed, steps=steps, out_path=out_path,
+                       force=force, overrides=overrides)
+    writer = RunLogWriter(ep.out_path, ep.metadata, force=ep.force)
+    writer.add_metadata("geometry", {"geoms": ep.sim.geometry()})
+    t0 = time.perf_counter()
     try:
         with StopFlag() as stop:
-            obs = sim.reset()
-            for t in range(total + 1):
-                q_seen = sensors.read(obs.q, t)
-                x_t = normalise(q_seen)
-                if pending is not None:
-                    pending["pred_error"] = prospective_prediction_error(pending["x_pred"], x_t)
-                    writer.write_step(pending)
-                    done += 1
-                    if progress:
-                        progress(done, total)
-                if t == total or stop.stopped:
-                    break
-                w_t, regime_t = regulator.w, regulator.regime
-                res = er.step(x_t, w_t)
-                regulator.update(res.recon_error_avg)  # the w of step t + 1
-                switches += int(regulator.regime != regime_t)
-                x_pred = np.asarray(res.prediction[0], dtype=float)
-                q_target = denormalise(x_pred)
-                phase, primitive = sim.schedule(t)
-                pending = {
-                    "step": t, "time": obs.time, "phase": phase, "primitive": primitive, "w": w_t,
-                    "q_obs": q_seen, "q_true": obs.q, "q_target": q_target, "x_obs": x_t, "x_pred": x_pred,
-                    "x_recon": res.recon_window[-1], "recon_error": res.recon_error,
-                    "recon_error_avg": res.recon_error_avg, "kl_l1": res.kl[0], "kl_l2": res.kl[1],
-                    "excess_torque": obs.excess_torque, "human_force": float(np.sum(obs.human_force)),
-                    "human_force_vec": obs.human_force_vec, "hand_pos": obs.hand_pos,
-                    "free_energy": res.free_energy_after, "er_iterations": er.iterations,
-                }
-                writer.write_states(t, obs.time, w_t, res.d_l1, res.d_l2)
-                if log_transforms:
-                    writer.write_transforms(t, obs.time, *sim.link_poses())
-                obs = sim.step(q_target)
+            done, switches = run_loop(ep, writer, stop, progress=progress, log_transforms=log_transforms)
             interrupted = stop.stopped
             if interrupted:
                 writer.add_metadata("interrupted", {"signal": stop.signal_name or "", "completed_steps": str(done)})
@@ -213,7 +279,7 @@ def run_episode(task, model_path, policy: str = "adaptive", seed: int = 0, steps
         writer.discard()
         raise
     writer.close()
-    return EpisodeResult(path=out_path, steps=done, interrupted=interrupted,
+    return EpisodeResult(path=ep.out_path, steps=done, interrupted=interrupted,
                          wall_s=time.perf_counter() - t0, switches=switches)
 
 
@@ -227,3 +293,18 @@ def prospective_prediction_error(x_pred: np.ndarray, x_next: np.ndarray) -> floa
     """Prospective prediction error (method.md section 7): mean_i |x_pred_i - X_{t+1, i}|,
     the prediction made at t against the observation that arrives at t + 1."""
     return float(np.mean(np.abs(np.asarray(x_pred) - np.asarray(x_next))))
+
+
+def human_share(x_target: np.ndarray, x_intent: np.ndarray, x_reached: np.ndarray) -> float:
+    """The share of the gap between the robot's target and the human's intent that the human
+    imposed in one step (normalised units, the 4 observed joints):
+
+        s = <x_reached - x_target, x_intent - x_target> / ||x_intent - x_target||^2
+
+    1 when the arm ends where the human meant it to, 0 when it ends on the robot's target;
+    NaN without contact or when ||x_intent - x_target|| < SHARE_MIN_GAP."""
+    gap = np.asarray(x_intent, float) - np.asarray(x_target, float)
+    g2 = float(gap @ gap)
+    if not np.isfinite(g2) or g2 < SHARE_MIN_GAP ** 2:
+        return float("nan")
+    return float((np.asarray(x_reached, float) - np.asarray(x_target, float)) @ gap / g2)

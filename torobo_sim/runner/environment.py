@@ -14,9 +14,4 @@ def make(protocol, human_seed: int, controller: dict | None = None):
     """
     from torobo_sim.env.sim import Simulation
 
-    sim = Simulation(protocol, human_seed=human_seed)
-    for key, value in (controller or {}).items():
-        if key == "gain_scale":
-            sim.task.controller.kp *= float(value)
-            sim.task.controller.kd *= float(value)
-    return sim
+    return Simulation(protocol, human_seed=human_seed, gain_scale=float((controller or {}).get("gain_scale", 1.0)))

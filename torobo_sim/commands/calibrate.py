@@ -1,0 +1,84 @@
+"""``torobo-sim calibrate TASK [--part human|regulation] [--models GLOB] [--seeds S,...]``:
+the calibration rules of ``torobo_sim.runner.calibration`` on preliminary runs, written into
+the task file with their provenance."""
+
+
+def configure(p):
+    p.add_argument("task", help="task name (task1, task2, task3) or a task .toml file (it is rewritten)")
+    p.add_argument("--part", choices=("human", "regulation"), default="regulation",
+                   help="what to calibrate (default: regulation)")
+    p.add_argument("--also", default="", help="human part: further task files that get the same [human] values")
+    p.add_argument("--models", help="checkpoint glob (default: models/<task data>_seed*.pt, all four)")
+    p.add_argument("--seeds", default=None, help="calibration run seeds (default: 100; never 0, 1, 2)")
+    p.add_argument("--steps", type=int, help="preliminary run length (default: 1200 for tasks 1-2, the whole task 3)")
+    p.add_argument("--work", help="folder of the preliminary logs (default: runs/calibrate/<task>); finished logs are reused")
+    p.add_argument("--jobs", type=int, help="parallel processes (default: all cores)")
+
+
+def run(args):
+    import glob
+
+    from torobo_sim import paths
+    from torobo_sim.errors import UserError
+    from torobo_sim.runner import calibration as cal
+    from torobo_sim.runner.closed_loop import resolve_task
+
+    task_file = resolve_task(args.task)
+    from torobo_sim.env.protocol import load_protocol
+
+    protocol = load_protocol(task_file)
+    pattern = args.models or str(paths.MODELS_DIR / f"{protocol.data}_seed*.pt")
+    models = sorted(glob.glob(pattern))
+    if not models:
+        raise UserError(f"--models {pattern!r}: matches no checkpoint")
+    try:
+        seeds = [int(s) for s in args.seeds.split(",")] if args.seeds else list(cal.CAL_SEEDS)
+    except ValueError:
+        raise UserError(f"--seeds {args.seeds!r}: expected comma-separated integers") from None
+    if args.steps is not None and args.steps <= 0:
+        raise UserError(f"--steps {args.steps}: must be positive")
+    also = [resolve_task(t) for t in args.also.split(",") if t.strip()]
+    c = cal.Calibration(task_file, models, seeds=seeds, steps=args.steps, work=args.work, jobs=args.jobs)
+    if args.part == "human":
+        result = c.calibrate_human()
+        details = cal.write_details(f"{protocol.name}_human", result)
+        for row in result["tried"]:
+            print(f"K_I = {row['integral_gain']:>7g}: mean share {row['share_mean']:.3f} "
+                  f"(per run {', '.join(f'{x:.3f}' for x in row['share_per_run'])}), "
+                  f"max force {max(row['max_force_per_run']):.1f} N")
+        if not result["accepted"]:
+            print(f"no effort gain in the grid reaches a mean share of {cal.SHARE_TARGET}; task files unchanged "
+                  f"(details: {details})")
+            return 1
+        prov = c.provenance("human", result)
+        prov["share_mean"] = result["tried"][-1]["share_mean"]
+        for f in [task_file] + also:
+            human = dict(load_protocol(f).human)
+            human.update(result["human"])
+            cal.write_task_file(f, {"human": human, "calibration.human": prov})
+            print(f"[human] written to {f}")
+        return 0
+    result = c.calibrate_regulation()
+    high, low = result.pop("samples")
+    details = cal.write_details(f"{protocol.name}_regulation", result)
+    figure = cal.er_figure(protocol.name, high, low, result["regulation"])
+    for row in result["tried"]:
+        runs = row.get("runs", [])
+        dwell = ", ".join(f"{r['median_dwell_high']}/{r['median_dwell_low']}/{r['bounce_fraction'] if r['bounce_fraction'] is None else round(r['bounce_fraction'], 2)}"
+                          for r in runs)
+        print(f"stage {row['stage']} ({row['er_signal']}, min_dwell {row['min_dwell']}) q=({row['q_high']}, {row['q_low']}) "
+              f"{row['set']}: {'accepted' if row.get('passes') else 'rejected'}  [dwell hi/lo/bounce per run: {dwell}]")
+    if not result["accepted"]:
+        print(f"no parameter set meets the criteria; {task_file} unchanged (details: {details}, figure: {figure})")
+        return 1
+    reg = {**protocol.regulation, **result["regulation"]}
+    prov = c.provenance("regulation", result)
+    prov["figure"] = f"analysis/calibration/{figure.name}"
+    accepted = [r for r in result["tried"] if r.get("passes")][0]
+    prov.update(stage=accepted["stage"], q_high=accepted["q_high"], q_low=accepted["q_low"],
+                median_dwell_high=[r["median_dwell_high"] for r in accepted["runs"]],
+                median_dwell_low=[r["median_dwell_low"] for r in accepted["runs"]],
+                bounce_fraction=[round(r["bounce_fraction"], 4) for r in accepted["runs"]])
+    cal.write_task_file(task_file, {"regulation": reg, "calibration.regulation": prov})
+    print(f"[regulation] written to {task_file}: {result['regulation']} (figure {figure})")
+    return 0

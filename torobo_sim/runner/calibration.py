@@ -1,0 +1,349 @@
+"""``torobo-sim calibrate``: the study's calibration step, as rules written down before any
+outcome is seen (docs/calibration.md). Two parts:
+
+**The human** (``--part human``). The person's arm impedance (K, D), the force limit F_max,
+the reaction delay and the effort's relaxation time are fixed by their documented reasons
+(``HUMAN_FIXED``; docs/robot.md). The effort gain K_I is the smallest value of ``HUMAN_GRID``
+for which, in fixed-high runs (the robot never accommodates) of every model on the
+calibration seeds, the human imposes on average at least ``SHARE_TARGET`` of the gap between
+the robot's target and its intent during interaction. It reads the logged human share and
+human force only.
+
+**The regulation** (``--part regulation``). Preliminary fixed-high and fixed-low runs of
+every model on the calibration seeds give three E_r samples: fixed-high at interaction
+onset (the first ``ONSET_STEPS`` of each interaction segment; every interaction step from a
+full window on where a task has no free generation), fixed-high in free generation, and
+fixed-low during interaction. For each candidate (qH, qL) of ``CANDIDATES``, in order:
+
+    Thr_H = max(quantile_qH(onset, fixed-high), quantile_0.95(free, fixed-high))
+    Thr_L = quantile_qL(interaction, fixed-low)                  (must be < Thr_H)
+    Temp  = (Thr_L - quantile_0.05(interaction, fixed-low)) / ln(P_UP / (1 - P_UP))
+
+so that P(L->H) reaches P_UP at the low end of what fixed-low reaches. Adaptive preliminary
+runs of every model then accept the set if EVERY run has a median dwell of at least
+``DWELL_MIN`` steps in each regime, at least ``MIN_SWITCHES`` H->L transitions, and
+bounce-backs under ``BOUNCE_MAX`` of its H->L transitions. Stages (``STAGES``) are tried in
+order: the study's rule first, then the regulator's options (the online E_r, then a minimum
+dwell), each only if every candidate of the stages before failed. The first accepted set is
+written into the task file with a provenance block; if none is accepted, nothing is written
+and the command says so.
+
+The rule reads w, phase and E_r (the logged window mean, and the per-step errors that the
+online E_r averages) only: never excess torque, prediction error or KL (``rule_inputs``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from torobo_sim import __version__, paths
+from torobo_sim.analysis.samples import dwell_statistics, high_w
+from torobo_sim.errors import UserError
+from torobo_sim.fileio import write_text
+
+CAL_SEEDS = (100,)           # run seeds of the preliminary runs (human seed = task seed + 100)
+EVAL_SEEDS = (0, 1, 2)       # the full experiments' seeds: never calibration seeds
+HUMAN_FIXED = {"stiffness": 400.0, "damping": 40.0, "max_force": 140.0, "reaction_delay": 0.1, "integral_time": 0.5}
+HUMAN_GRID = (0.0, 100.0, 200.0, 400.0, 800.0, 1600.0, 3200.0)
+SHARE_TARGET = 0.55          # mean share over the models' runs (the bar is 0.5; 0.05 margin)
+ONSET_STEPS = 30
+CANDIDATES = ((0.5, 0.25), (0.7, 0.25), (0.5, 0.1))
+STAGES = (("refit", 0), ("online", 0), ("refit", 10), ("online", 10))  # (er_signal, min_dwell)
+STAGE_CANDIDATES = {0: CANDIDATES, 1: CANDIDATES, 2: CANDIDATES[:1], 3: CANDIDATES[:1]}
+P_UP = 0.9
+DWELL_MIN = 10
+BOUNCE_MAX = 0.10
+MIN_SWITCHES = 2
+DEFAULT_STEPS = {"task1": 1200, "task2": 1200}  # 4 blocks (every primitive once); task3: whole
+
+
+@dataclass
+class Preliminary:
+    """The preliminary runs' logs: (policy, model, seed) -> path."""
+    logs: dict
+
+
+def rule_inputs(log) -> dict:
+    """The only columns the regulation rule may read: w, phase and E_r (the logged window
+    mean and the per-step errors the online E_r averages)."""
+    s = log.steps
+    return {k: np.asarray(s[k]) for k in ("w", "phase", "recon_error_avg", "recon_error")}
+
+
+def online_er(recon_error: np.ndarray, window: int) -> np.ndarray:
+    """E_r^online(t) = mean of recon_error over the last ``window`` steps (fewer at the start),
+    as ``regulator.online_window_error`` computes it online."""
+    c = np.cumsum(np.concatenate([[0.0], np.asarray(recon_error, float)]))
+    t = np.arange(1, len(recon_error) + 1)
+    lo = np.maximum(0, t - window)
+    return (c[t] - c[lo]) / (t - lo)
+
+
+def er_samples(inputs: list[dict], signal: str, window: int, has_free: bool) -> dict:
+    """Pooled E_r samples of fixed-policy runs: 'onset' (interaction onset), 'free' (free
+    generation) and 'interaction' (every interaction step from a full window on)."""
+    out = {"onset": [], "free": [], "interaction": []}
+    for r in inputs:
+        e = r["recon_error_avg"] if signal == "refit" else online_er(r["recon_error"], window)
+        inter = r["phase"] == "interaction"
+        t = np.arange(len(e))
+        if has_free:
+            starts = np.flatnonzero(inter & ~np.concatenate([[False], inter[:-1]]))
+            onset = np.zeros(len(e), bool)
+            for s0 in starts:
+                onset[s0:s0 + ONSET_STEPS] = True
+            out["onset"].append(e[onset & inter])
+            out["free"].append(e[~inter & (t >= window)])
+        else:
+            out["onset"].append(e[inter & (t >= window)])
+        out["interaction"].append(e[inter & (t >= window)])
+    return {k: np.concatenate(v) if v else np.zeros(0) for k, v in out.items()}
+
+
+def candidate_set(high: dict, low: dict, q_high: float, q_low: float) -> dict | None:
+    """Thr_H, Thr_L, Temp of one candidate (module docstring), or None if Thr_L >= Thr_H."""
+    thr_h = float(np.quantile(high["onset"], q_high))
+    if high["free"].size:
+        thr_h = max(thr_h, float(np.quantile(high["free"], 0.95)))
+    thr_l = float(np.quantile(low["interaction"], q_low))
+    if not thr_l < thr_h:
+        return None
+    spread = thr_l - float(np.quantile(low["interaction"], 0.05))
+    temp = max(spread, 1e-3 * thr_l) / math.log(P_UP / (1 - P_UP))
+    return {"thr_high": _round(thr_h), "thr_low": _round(thr_l), "temp": _round(temp)}
+
+
+def accept(inputs: list[dict], w_high: float, w_low: float) -> tuple[bool, list[dict]]:
+    """The acceptance criteria on adaptive runs: (all runs pass, per-run dwell statistics)."""
+    stats = []
+    for r in inputs:
+        d = dwell_statistics(high_w(r["w"], w_high, w_low))
+        d["passes"] = bool(d["median_dwell_high"] is not None and d["median_dwell_low"] is not None
+                           and d["median_dwell_high"] >= DWELL_MIN and d["median_dwell_low"] >= DWELL_MIN
+                           and d["n_high_to_low"] >= MIN_SWITCHES and d["bounce_fraction"] < BOUNCE_MAX)
+        stats.append(d)
+    return all(d["passes"] for d in stats), stats
+
+
+def _round(x: float) -> float:
+    return float(f"{x:.3g}")
+
+
+# ----------------------------------------------------------------------- the command's work
+
+
+class Calibration:
+    """Runs the preliminary runs (in parallel, reusing finished logs in ``work``) and applies
+    the rules. ``models``: checkpoint paths; ``steps``: preliminary run length."""
+
+    def __init__(self, task: str, models: list[Path], seeds=CAL_SEEDS, steps: int | None = None,
+                 work: Path | None = None, jobs: int | None = None, progress: bool = True):
+        from torobo_sim.env.protocol import load_protocol
+        from torobo_sim.runner.closed_loop import resolve_task
+
+        self.task_file = resolve_task(task)
+        self.protocol = load_protocol(self.task_file)
+        bad = sorted(set(int(s) for s in seeds) & set(EVAL_SEEDS))
+        if bad:
+            raise UserError(f"calibration seed {bad[0]} is an evaluation seed ({', '.join(map(str, EVAL_SEEDS))})")
+        if not models:
+            raise UserError("no models to calibrate on")
+        self.models, self.seeds = [Path(m) for m in models], [int(s) for s in seeds]
+        self.steps = int(steps or DEFAULT_STEPS.get(self.protocol.name, self.protocol.total_steps))
+        self.work = Path(work or Path("runs") / "calibrate" / self.protocol.name)
+        self.work.mkdir(parents=True, exist_ok=True)
+        self.jobs, self.progress = jobs, progress
+        if "interaction" not in self.protocol.phases[:self.steps]:
+            raise UserError(f"steps {self.steps}: the preliminary runs would hold no interaction step")
+        self.has_free = "free" in self.protocol.phases[:self.steps]
+        self.window = int(self.protocol.inference["window"])
+        # what a preliminary run depends on besides its overrides: the task file without the
+        # tables this command writes (the adaptive runs set every calibrated value by override)
+        self.run_basis = strip_tables(self.task_file.read_text(), ("regulation", "calibration.regulation",
+                                                                   "calibration.human")) + __version__
+
+    def run(self, policy: str, overrides: dict) -> list:
+        """One run per model and seed under ``policy`` and ``overrides``; returns their logs."""
+        from torobo_sim.logs.reader import read_run
+        from torobo_sim.runner.experiment import run_parallel
+
+        tag = hashlib.sha256((self.run_basis + json.dumps(overrides, sort_keys=True)).encode()).hexdigest()[:10]
+        jobs = []
+        for m in self.models:
+            for s in self.seeds:
+                out = self.work / f"{m.stem}_{policy}_s{s}_{self.steps}_{tag}.mcap"
+                if not out.exists():
+                    jobs.append(dict(task=str(self.task_file), model_path=str(m), policy=policy, seed=s,
+                                     steps=self.steps, out_path=str(out), overrides=overrides, log_transforms=False))
+                else:
+                    jobs.append(None)
+        todo = [j for j in jobs if j]
+        if todo:
+            run_parallel(todo, self.jobs, desc=f"{self.protocol.name} {policy}", progress=self.progress)
+        return [read_run(self.work / f"{m.stem}_{policy}_s{s}_{self.steps}_{tag}.mcap", states=False)
+                for m in self.models for s in self.seeds]
+
+    # --- the human -------------------------------------------------------------------
+    def calibrate_human(self) -> dict:
+        tried = []
+        for k_i in HUMAN_GRID:
+            human = {**HUMAN_FIXED, "integral_gain": k_i}
+            logs = self.run("fixed-high", {f"human.{k}": v for k, v in human.items()})
+            shares, forces = [], []
+            for log in logs:
+                s = log.steps
+                inter = s["phase"] == "interaction"
+                shares.append(float(np.nanmean(s["human_share"][inter])))
+                f = np.linalg.norm(np.asarray(s["human_force_vec"])[inter].reshape(-1, 2, 3), axis=2)
+                forces.append(float(f.max()))
+            mean = float(np.mean(shares))
+            tried.append({"integral_gain": k_i, "share_per_run": [round(x, 4) for x in shares],
+                          "share_mean": round(mean, 4), "max_force_per_run": [round(x, 2) for x in forces]})
+            if mean >= SHARE_TARGET:
+                return {"accepted": True, "human": human, "tried": tried}
+        return {"accepted": False, "human": None, "tried": tried}
+
+    # --- the regulation ----------------------------------------------------------------
+    def calibrate_regulation(self) -> dict:
+        reg = self.protocol.regulation
+        fixed = {p: [rule_inputs(log) for log in self.run(p, {})] for p in ("fixed-high", "fixed-low")}
+        tried = []
+        for stage, (signal, min_dwell) in enumerate(STAGES):
+            high = er_samples(fixed["fixed-high"], signal, self.window, self.has_free)
+            low = er_samples(fixed["fixed-low"], signal, self.window, self.has_free)
+            for q_high, q_low in STAGE_CANDIDATES[stage]:
+                cand = candidate_set(high, low, q_high, q_low)
+                entry = {"stage": stage, "er_signal": signal, "min_dwell": min_dwell, "q_high": q_high,
+                         "q_low": q_low, "set": cand}
+                tried.append(entry)
+                if cand is None:
+                    entry["passes"] = False
+                    continue
+                params = {**cand, "er_signal": signal, "min_dwell": min_dwell}
+                logs = self.run("adaptive", {f"regulation.{k}": v for k, v in params.items()})
+                ok, stats = accept([rule_inputs(log) for log in logs], reg["w_high"], reg["w_low"])
+                entry.update(passes=ok, runs=stats)
+                if ok:
+                    return {"accepted": True, "regulation": params, "tried": tried, "samples": (high, low)}
+        return {"accepted": False, "regulation": None, "tried": tried,
+                "samples": (er_samples(fixed["fixed-high"], "refit", self.window, self.has_free),
+                            er_samples(fixed["fixed-low"], "refit", self.window, self.has_free))}
+
+    def provenance(self, part: str, result: dict) -> dict:
+        return {"rule": f"torobo_sim.runner.calibration ({part}); docs/calibration.md", "version": __version__,
+                "task": self.protocol.name,
+                "seeds": self.seeds, "models": [m.stem for m in self.models], "steps": self.steps,
+                "accepted": result["accepted"], "details": f"analysis/calibration/{self.protocol.name}_{part}.json"}
+
+
+# ----------------------------------------------------------------------- task-file writing
+
+
+# A table: its header line and the non-blank lines after it up to a blank line or the next header.
+TABLE = r"^\[{}\][^\n]*\n(?:(?!\[)(?![ \t]*\n)[^\n]*\n)*"
+
+
+def toml_value(v) -> str:
+    """A TOML literal for a number, bool, string or list of them."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
+    raise TypeError(f"no TOML literal for {v!r}")
+
+
+def replace_section(text: str, header: str, values: dict, comment: str = "") -> str:
+    """``text`` with the table ``[header]`` set to ``values`` (keys kept in their order,
+    comments inside the old table dropped; the table ends at a blank line); a missing table
+    is added before the first ``[[block]]``."""
+    body = (comment + "\n" if comment else "") + f"[{header}]\n" + "".join(
+        f"{k} = {toml_value(v)}\n" for k, v in values.items())
+    pat = re.compile(TABLE.format(re.escape(header)), re.M)
+    m = pat.search(text)
+    if m:
+        tail = text[m.end():]
+        return text[:m.start()] + body + ("\n" if tail and not tail.startswith("\n") else "") + tail
+    at = text.find("[[block]]")
+    at = len(text) if at < 0 else at
+    return text[:at] + body + "\n" + text[at:]
+
+
+def strip_tables(text: str, headers) -> str:
+    """``text`` without the tables ``[header]`` (header line through the next table)."""
+    for header in headers:
+        text = re.sub(TABLE.format(re.escape(header)), "", text, flags=re.M)
+    return text
+
+
+def write_task_file(path: Path, sections: dict) -> None:
+    """Set the given tables (header -> values) in the task file, atomically, then check that
+    it still loads."""
+    from torobo_sim.env.protocol import load_protocol
+
+    text = path.read_text()
+    for header, values in sections.items():
+        text = replace_section(text, header, values)
+    tmp = path.with_name(path.name + ".check.toml")
+    tmp.write_text(text)
+    try:
+        load_protocol(tmp)
+    finally:
+        tmp.unlink(missing_ok=True)
+    write_text(path, text)
+
+
+def write_details(name: str, data: dict) -> Path:
+    out = paths.ANALYSIS_DIR / "calibration" / f"{name}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_text(out, json.dumps(data, indent=1, sort_keys=True, default=_jsonable) + "\n")
+    return out
+
+
+def _jsonable(x):
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    raise TypeError(type(x))
+
+
+def er_figure(name: str, high: dict, low: dict, regulation: dict | None) -> Path:
+    """Histograms of the E_r samples (log scale) with the thresholds drawn in."""
+    from matplotlib.figure import Figure
+
+    from torobo_sim.analysis.figures import save_figure
+
+    fig = Figure(figsize=(7, 3.6))
+    ax = fig.add_subplot()
+    pooled = np.concatenate([v for v in (*high.values(), *low.values()) if v.size])
+    bins = np.geomspace(max(pooled.min(), 1e-6), pooled.max(), 60)
+    for data, label, color in ((high["onset"], "fixed-high, interaction onset", "tab:green"),
+                               (high["free"], "fixed-high, free generation", "tab:gray"),
+                               (low["interaction"], "fixed-low, interaction", "tab:orange")):
+        if data.size:
+            ax.hist(data, bins=bins, histtype="step", lw=1.5, weights=np.full(data.size, 1.0 / data.size),
+                    label=f"{label} (n = {data.size})", color=color)
+    if regulation:
+        for key, style in (("thr_high", "-"), ("thr_low", "--")):
+            ax.axvline(regulation[key], color="k", ls=style, lw=1, label=f"{key} = {regulation[key]:.3g}")
+    ax.set_xscale("log")
+    ax.set_xlabel("E_r (window-mean reconstruction error, norm. units²)")
+    ax.set_ylabel("share of samples per bin")
+    signal = (regulation or {}).get("er_signal", "refit")
+    ax.set_title(f"{name}: E_r of the preliminary runs ({signal} E_r)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    out = paths.ANALYSIS_DIR / "calibration" / f"{name}_er.png"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    return save_figure(fig, out)
