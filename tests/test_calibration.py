@@ -59,7 +59,10 @@ def test_new_row_fields_are_logged(tmp_path):
     assert log.run["log_schema"] == 2
     assert np.all(np.isnan(s["x_human"][~inter])) and np.all(np.isfinite(s["x_human"][inter]))
     assert np.all((s["p_switch"] >= 0) & (s["p_switch"] <= 1))
-    np.testing.assert_array_equal(s["regulator_input"], s["recon_error_avg"])  # refit: the study's E_r
+    if log.run["regulation"]["er_signal"] == "online":  # the regulator read the mean of the newest errors
+        np.testing.assert_allclose(s["regulator_input"], cal.online_er(s["recon_error"], 100), rtol=1e-12)
+    else:
+        np.testing.assert_array_equal(s["regulator_input"], s["recon_error_avg"])
     assert np.all(np.isfinite(s["recon_error_avg_pre"]))
     assert np.isnan(s["human_share"][~inter]).all() and np.isfinite(s["human_share"][inter]).mean() > 0.9
 

@@ -164,10 +164,12 @@ class Calibration:
             raise UserError(f"steps {self.steps}: the preliminary runs would hold no interaction step")
         self.has_free = "free" in self.protocol.phases[:self.steps]
         self.window = int(self.protocol.inference["window"])
-        # what a preliminary run depends on besides its overrides: the task file without the
-        # tables this command writes (the adaptive runs set every calibrated value by override)
-        self.run_basis = strip_tables(self.task_file.read_text(), ("regulation", "calibration.regulation",
-                                                                   "calibration.human")) + __version__
+        # what a preliminary run depends on besides its overrides: the task's content but the
+        # regulation (the adaptive runs set every calibrated value by override) and provenance
+        p = self.protocol
+        self.run_basis = json.dumps([p.name, p.data, p.inference, p.human, p.phases, p.primitives,
+                                     p.regulation["w_high"], p.regulation["w_low"], p.regulation["w_initial"],
+                                     __version__], sort_keys=True)
 
     def run(self, policy: str, overrides: dict) -> list:
         """One run per model and seed under ``policy`` and ``overrides``; returns their logs."""
@@ -277,13 +279,6 @@ def replace_section(text: str, header: str, values: dict, comment: str = "") -> 
     at = text.find("[[block]]")
     at = len(text) if at < 0 else at
     return text[:at] + body + "\n" + text[at:]
-
-
-def strip_tables(text: str, headers) -> str:
-    """``text`` without the tables ``[header]`` (header line through the next table)."""
-    for header in headers:
-        text = re.sub(TABLE.format(re.escape(header)), "", text, flags=re.M)
-    return text
 
 
 def write_task_file(path: Path, sections: dict) -> None:
