@@ -64,22 +64,23 @@ def test_the_drag_moves_the_arm_and_is_the_logged_human_force(sessions):
     s, c = log.steps, calm.steps
     assert res.steps == STEPS and res.ended == "steps" and viewer.syncs >= STEPS * 5  # synced at 50 Hz
     force = s["human_force"]
-    during = slice(GRAB + 2, LET_GO)  # the force of step t acted over the physics of step t - 1
-    assert np.all(force[: GRAB + 1] == 0) and np.all(c["human_force"] == 0)
+    during = slice(GRAB + 1, LET_GO)  # row t: the force over the physics of step t (the drag starts at GRAB)
+    assert np.all(force[:GRAB] == 0) and np.all(force[LET_GO:] == 0) and np.all(c["human_force"] == 0)
     assert np.all(force[during] > 1.0) and np.all(force[during] <= res.max_force * 1.0001)
-    assert set(s["phase"][during]) == {"interaction"} and set(s["phase"][: GRAB + 1]) == {"free"}
+    assert set(s["phase"][during]) == {"interaction"} and set(s["phase"][:GRAB]) == {"free"}
+    assert np.all(np.isnan(s["human_share"]))  # the person's intent is not known
     assert np.all(s["human_force_vec"][during, 3:] == 0)  # only the dragged (left) arm is pushed
     # the left arm left the path it follows untouched; the right arm is hardly affected
     moved = np.abs(s["q_true"][during, :2] - c["q_true"][during, :2]).max()
     assert moved > np.deg2rad(5), moved
     # the force is drawn from the grab point (its mean over the physics steps between the
-    # poses of steps t - 1 and t), not from the wrist's grasp site
+    # poses of steps t and t + 1), not from the wrist's grasp site
     names, _times, pos, quat = read_transforms(res.path)
     b = names.index("left_arm/link_5")
     point = lambda t, local: pos[t, b] + rotate(quat[t, b], local)  # noqa: E731
-    for t in range(GRAB + 2, LET_GO):
-        grab = 0.5 * (point(t - 1, GRAB_POINT) + point(t, GRAB_POINT))
-        wrist = 0.5 * (point(t - 1, [0, 0, 0.04]) + point(t, [0, 0, 0.04]))
+    for t in range(GRAB + 1, LET_GO):
+        grab = 0.5 * (point(t, GRAB_POINT) + point(t + 1, GRAB_POINT))
+        wrist = 0.5 * (point(t, [0, 0, 0.04]) + point(t + 1, [0, 0, 0.04]))
         drawn = s["hand_pos"][t, :3]
         assert np.linalg.norm(drawn - grab) < 0.01 < 0.08 < np.linalg.norm(drawn - wrist)
 
@@ -97,8 +98,8 @@ def test_the_session_log_is_a_run_log_with_foxglove_arrows_and_an_overlay(sessio
     (res, viewer, log), _ = sessions
     assert log.run["mode"] == "interact" and log.run["human"]["max_force"] == res.max_force
     arrows = [len(m.entities[0].arrows) for _t, m in iter_topic(res.path, [schema.HUMAN_FORCE_TOPIC])]
-    assert len(arrows) == STEPS and sum(arrows) >= LET_GO - GRAB - 2
-    assert arrows[GRAB + 2] == 1 and arrows[0] == 0
+    assert len(arrows) == STEPS and sum(arrows) >= LET_GO - GRAB - 1
+    assert arrows[GRAB + 1] == 1 and arrows[0] == 0 and arrows[LET_GO] == 0
     names, values = viewer.texts[0][2], viewer.texts[0][3]
     assert "E_r" in names and "excess torque" in names and "meta-prior w" in names
     assert f"{log.steps['recon_error_avg'][-1]:.4f}" in values
@@ -128,6 +129,6 @@ def test_scripted_hand_is_optional_as_a_second_hand(tmp_path):
     res = run_interactive("task1", MODEL, tmp_path / "two.mcap", steps=115, viewer=HeadlessViewer(),
                           realtime=False, scripted_hand=True)
     s = read_run(res.path).steps
-    assert np.all(s["human_force"][:101] == 0) and np.all(s["human_force"][103:] > 1.0)  # task1: it grasps at step 100
+    assert np.all(s["human_force"][:100] == 0) and np.all(s["human_force"][102:] > 1.0)  # task1: it grasps at step 100
     assert set(s["phase"][103:]) == {"interaction"} and set(s["primitive"][103:]) == {"A"}
     assert read_run(res.path).run["human"]["scripted_second_hand"] is True

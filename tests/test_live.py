@@ -111,15 +111,14 @@ def test_live_rerun_stream_has_the_entities_of_replay(tmp_path):
     run_episode("task1", MODEL, steps=115, out_path=log, live=[RerunSink("file", path=live_rrd, batch_steps=7)])
     assert main(["replay", str(log), "--out", str(tmp_path / "replay.rrd")]) == 0
     live, replayed = _entities(live_rrd), _entities(tmp_path / "replay.rrd")
-    # the same entities, row for row; only pred_error (known one step later) is not streamed
-    assert set(replayed) - set(live) == {"/plots/pred_error"}
-    assert set(live) - set(replayed) <= {"/__properties"}
+    # the same entities, row for row (a row is streamed once complete, pred_error included)
+    assert set(replayed) == set(live)
     for path, (rows, static) in replayed.items():
         if path in live and path != "/__properties":
             assert live[path] == [rows, static], path
     assert live["/world/human_force"][0] == 115 and live["/world/robot/left_arm/link_5"][0] == 115
     for entity, column in (("/plots/excess_torque", "Scalars:scalars"), ("/plots/w", "SeriesLines:colors"),
-                           ("/world/human_force", "Arrows3D:vectors"),
+                           ("/world/human_force", "Arrows3D:vectors"), ("/plots/pred_error", "Scalars:scalars"),
                            ("/world/robot/right_arm/link_4", "Transform3D:translation"),
                            ("/joints/left_arm\\/joint_4/predicted", "Scalars:scalars")):
         got, want = _values(live_rrd, entity, column), _values(tmp_path / "replay.rrd", entity, column)

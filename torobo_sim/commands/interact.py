@@ -5,7 +5,7 @@ drawn over the view, and the session is logged like a run (docs/viewing.md)."""
 
 
 def configure(p):
-    from torobo_sim.runner.closed_loop import POLICIES
+    from torobo_sim.policies import POLICIES
 
     p.add_argument("task", help="task name (task1, task2, task3) or a task .toml file: its network, "
                                 "regulation and ER settings")

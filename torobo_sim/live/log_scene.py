@@ -1,7 +1,9 @@
 """The run log's Foxglove-native channels, written step by step: the robot's geometry as a
 SceneUpdate on the ``/tf`` frames (once, at the first step), the human's force as arrows
 coloured by regime, and all 16 joints (``RunLogWriter.write_robot_scene``,
-``write_human_force``, ``write_joint_states``)."""
+``write_human_force``, ``write_joint_states``). Each is written when its row is complete,
+with the row's time: the arrows show the force of the row (over the env step that executed
+its target) at the wrists' positions at its observation."""
 
 from __future__ import annotations
 
@@ -26,8 +28,8 @@ class LogScene:
             self._scene_written = True
         self.writer.write_human_force(frame.step, frame.time, np.reshape(r["hand_pos"], (2, 3)),
                                       np.reshape(r["human_force_vec"], (2, 3)), regime(frame.w, self.split))
-        self.writer.write_joint_states(frame.step, frame.time, ALL_JOINTS, frame.joint_pos,
-                                       frame.joint_vel, frame.joint_effort)
+        st = frame.state
+        self.writer.write_joint_states(frame.step, frame.time, ALL_JOINTS, st.joint_pos, st.joint_vel, st.joint_effort)
 
     def close(self) -> None:
         pass

@@ -5,8 +5,8 @@ arrows, the metrics coloured by regime, observed against predicted joints.
 Steps are sent in column batches, every ``flush_s`` seconds of wall time (0.5 s: a few
 seconds of simulated time, as the loop runs faster than real time) or ``batch_steps`` steps,
 whichever comes first: rerun's cost is per call more than per row, so batching keeps the
-loop's slowdown small (``torobo-sim bench live``). ``pred_error`` is not
-streamed: it needs X_{t+1} (the finished log and ``replay`` have it).
+loop's slowdown small (``torobo-sim bench live``). A row is streamed once complete (at the
+next step), so the stream holds exactly what ``replay`` draws from the finished log.
 
 Modes: ``spawn`` a viewer (needs a display), ``connect`` to a running viewer's gRPC address,
 ``web``: a headless rerun server (``rerun --serve-web``, a child process bound to 127.0.0.1)
@@ -32,7 +32,6 @@ from torobo_sim.errors import UserError
 MODES = ("spawn", "connect", "web", "file")
 DEFAULT_CONNECT = "rerun+http://127.0.0.1:9876/proxy"
 DEFAULT_WEB_PORT = 9090
-LIVE_SERIES = ("w", "recon_error_avg", "recon_error", "excess_torque", "kl_l1", "kl_l2")
 
 
 def free_port() -> int:
@@ -138,9 +137,9 @@ class RerunSink:
 
     def step(self, frame) -> None:
         if self._names is None:  # the body names arrive with the first poses
-            self._names = list(frame.link_names)
+            self._names = list(frame.state.link_names)
             n = self._recording.log_static(self.rec, self.meta, self.geometry, self._names, self.joints,
-                                           series=LIVE_SERIES, arrows=True)
+                                           series=self._recording.SERIES, arrows=True)
             self._drawn = n > 0
         self._frames.append(frame)
         if len(self._frames) >= self.batch_steps or time.perf_counter() - self._last_flush >= self.flush_s:
@@ -154,9 +153,9 @@ class RerunSink:
         rec, r = self.rec, self._recording
         steps = np.array([f.step for f in frames], dtype=np.int64)
         times = np.array([f.time for f in frames], dtype=float)
-        r.log_poses(rec, self._names, steps, times, np.stack([f.link_pos for f in frames]),
-                    np.stack([f.link_quat for f in frames]), drawn=self._drawn)
-        s = {name: np.array([f.record[name] for f in frames], dtype=float) for name in LIVE_SERIES}
+        r.log_poses(rec, self._names, steps, times, np.stack([f.state.link_pos for f in frames]),
+                    np.stack([f.state.link_quat for f in frames]), drawn=self._drawn)
+        s = {name: np.array([f.record[name] for f in frames], dtype=float) for name in r.SERIES}
         for name in ("hand_pos", "human_force_vec", "x_obs", "x_pred"):
             s[name] = np.stack([np.ravel(f.record[name]) for f in frames]).astype(float)
         colours = r.regime_colours(s["w"], self.w_high, self.w_low)

@@ -5,10 +5,14 @@ A sink has three methods:
 
 - ``open(writer, metadata, geometry)``: once, before the first step, with the run's
   ``RunLogWriter``, its ``run`` metadata (dict) and the geometry table (list of geoms);
-- ``step(frame)``: once per network step, with a ``StepFrame``;
+- ``step(frame)``: once per network step, when the step's log row is complete, with a
+  ``StepFrame``;
 - ``close()``: once at the end (also after a failure); must not raise.
 
-``StepObservers`` holds the log's Foxglove scene (always first) and the live sinks.
+The loop calls ``capture(res, sim)`` at step t (latent states, link poses and joints, as it
+logs them) and ``StepObservers.step(row, state)`` once row t is written (at t + 1: the row
+holds the consequences of step t and ``pred_error``). ``StepObservers`` holds the log's
+Foxglove scene (always first) and the live sinks.
 """
 
 from __future__ import annotations
@@ -21,15 +25,12 @@ import numpy as np
 
 
 @dataclass(frozen=True)
-class StepFrame:
-    """What the loop knows after network step t, as it wrote it to the log.
+class StepState:
+    """What the loop logs of network step t besides its row: ``d_l1``, ``d_l2`` the latent
+    states; ``link_names``, ``link_pos`` (n, 3), ``link_quat`` (n, 4, wxyz) the link poses in
+    the world; ``joint_pos``, ``joint_vel``, ``joint_effort``: all 16 joints (rad, rad/s, N*m;
+    ``robot.joints.ALL_JOINTS`` order), all at the observation of step t."""
 
-    ``record``: the StepRecord fields of step t (``pred_error`` is not known yet: it needs
-    X_{t+1}); ``d_l1``, ``d_l2``: the latent states; ``link_names``, ``link_pos`` (n, 3),
-    ``link_quat`` (n, 4, wxyz): the link poses in the world; ``joint_pos``, ``joint_vel``,
-    ``joint_effort``: all 16 joints (rad, rad/s, N*m; ``robot.joints.ALL_JOINTS`` order)."""
-
-    record: dict
     d_l1: np.ndarray
     d_l2: np.ndarray
     link_names: list
@@ -38,6 +39,14 @@ class StepFrame:
     joint_pos: np.ndarray
     joint_vel: np.ndarray
     joint_effort: np.ndarray
+
+
+@dataclass(frozen=True)
+class StepFrame:
+    """Row t of the log (``record``: StepRecord field -> value, as written) and its state."""
+
+    record: dict
+    state: StepState
 
     @property
     def step(self) -> int:
@@ -60,12 +69,11 @@ def joint_state(sim):
     return np.array(d.qpos), np.array(d.qvel), np.array(d.ctrl)
 
 
-def step_frame(record: dict, res, sim) -> StepFrame:
-    """The frame of step t: ``record`` (the loop's step dict), ``res`` (the ER result),
-    ``sim`` (the Simulation, not stepped yet)."""
+def capture(res, sim) -> StepState:
+    """Step t's state: ``res`` the ER result, ``sim`` the Simulation before it steps."""
     names, pos, quat = sim.link_poses()
     q, qd, tau = joint_state(sim)
-    return StepFrame(record=record, d_l1=res.d_l1, d_l2=res.d_l2, link_names=names, link_pos=pos,
+    return StepState(d_l1=np.asarray(res.d_l1), d_l2=np.asarray(res.d_l2), link_names=list(names), link_pos=pos,
                      link_quat=quat, joint_pos=q, joint_vel=qd, joint_effort=tau)
 
 
@@ -90,8 +98,9 @@ def regime(w: float, split: float) -> str:
 
 
 class StepObservers:
-    """The log's Foxglove scene and the live sinks, opened at once; ``step`` calls each once
-    per network step, ``close`` closes each (a failing close is reported, not raised)."""
+    """The log's Foxglove scene and the live sinks, opened at once; ``step(row, state)`` gives
+    each the frame of a completed row, ``close`` closes each (a failing close is reported,
+    not raised)."""
 
     def __init__(self, writer, metadata: dict, geometry: list[dict], live=()):
         from torobo_sim.live.log_scene import LogScene
@@ -101,7 +110,8 @@ class StepObservers:
             self.sinks.append(sink)  # appended first, so a failed open is still closed
             sink.open(writer, metadata, geometry)
 
-    def step(self, frame: StepFrame) -> None:
+    def step(self, record: dict, state: StepState) -> None:
+        frame = StepFrame(record=record, state=state)
         for sink in self.sinks:
             sink.step(frame)
 

@@ -38,9 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from torobo_sim import __version__
 from torobo_sim.errors import UserError
-from torobo_sim.fileio import check_output_path, sha256_file
 
 SYNC_EVERY = 10  # physics steps between viewer syncs: 50 Hz at 500 Hz physics
 ARMS = ("left_arm/", "right_arm/")
@@ -307,62 +305,49 @@ def run_interactive(task, model_path, out_path, policy: str = "adaptive", seed: 
                     realtime: bool = True, on_step=None) -> InteractResult:
     """Run the PV-RNN live against the person's perturbations, logged to ``out_path``.
 
-    ``viewer``: an object with the viewer's interface (``HeadlessViewer`` in tests), or None
-    to open MuJoCo's viewer (needs a display). ``on_step(t, viewer, sim)``: called before each
-    network step's physics (a script that drags, as a person would). Ends after ``steps``
-    network steps (default one hour), when the viewer is closed, or on SIGINT/SIGTERM; the
-    log is finished with every completed step, also when the simulation diverges.
+    The episode is the closed loop's (``closed_loop.build_episode``: checks, simulation, ER,
+    regulator, metadata) with the person in place of the scripted human; its rows are those
+    of a run (``runner.step`` and ``closed_loop.consequence``). ``viewer``: an object with the
+    viewer's interface (``HeadlessViewer`` in tests), or None to open MuJoCo's viewer (needs a
+    display). ``on_step(t, viewer, sim)``: called before each network step's physics (a script
+    that drags, as a person would). Ends after ``steps`` network steps (default one hour),
+    when the viewer is closed, or on SIGINT/SIGTERM; the log is finished with every completed
+    step, also when the simulation diverges.
     """
     from torobo_sim.env.sim import SimulationDiverged
-    from torobo_sim.live.sink import StepObservers, regime_split, step_frame
+    from torobo_sim.live.sink import StepObservers, capture, regime_split
     from torobo_sim.logs.writer import RunLogWriter
     from torobo_sim.robot.joints import normalise
-    from torobo_sim.runner import environment
-    from torobo_sim.runner.closed_loop import prospective_prediction_error
+    from torobo_sim.runner.closed_loop import build_episode, consequence
     from torobo_sim.runner.interrupt import StopFlag
-    from torobo_sim.runner.setup import check_policy_and_seed, inference_and_regulator, task_and_model
-    from torobo_sim.runner.step import infer
+    from torobo_sim.runner.step import infer, step_record
 
-    check_policy_and_seed(policy, seed)
-    total = DEFAULT_MAX_STEPS if steps is None else int(steps)
-    if total <= 0:
+    if max_force is not None and not (math.isfinite(max_force) and max_force > 0):
+        raise UserError(f"--max-force {max_force:g}: must be a positive number of newtons")
+    if steps is not None and int(steps) <= 0:
         raise UserError(f"--steps {steps}: must be positive")
-    task_file, protocol, model, meta = task_and_model(task, model_path)
-    model_path = Path(model_path)
-    cap = float(protocol.human["max_force"] if max_force is None else max_force)
-    if not (math.isfinite(cap) and cap > 0):
-        raise UserError(f"--max-force {cap:g}: must be a positive number of newtons")
-    out_path = check_output_path(out_path, force)
+    ep = build_episode(task, model_path, policy=policy, seed=seed,
+                       steps=DEFAULT_MAX_STEPS if steps is None else steps, out_path=out_path, force=force)
     own_viewer = viewer is None
     if own_viewer:
-        require_display()  # before anything is built
-
-    seeds = {"run": int(seed), "regulator": int(seed), "inference": int(seed) + 1,
-             "human": int(protocol.human.get("seed", 0)) + int(seed)}
-    sim = environment.make(protocol, seeds["human"])
+        require_display()  # before the log is created
+    protocol, sim, total = ep.protocol, ep.sim, ep.total
+    cap = float(protocol.human["max_force"] if max_force is None else max_force)
     m, d = sim.physics.model.ptr, sim.physics.data.ptr
     human = PerturbationHuman(m, d, cap, second_hand=sim.task.human if scripted_hand else None)
     sim.task.human = human  # the person replaces the scripted human (see the module docstring)
     sim.physics.bind(sim.task.controller, human)
-    er, regulator = inference_and_regulator(protocol, model, policy, seeds)
-    metadata = {
-        "task": protocol.name, "task_file": task_file.read_text(), "task_path": str(task_file),
-        "model": model_path.stem, "model_path": str(model_path), "model_sha256": sha256_file(model_path),
-        "model_data": meta.get("data"), "policy": policy, "seed": int(seed), "seeds": seeds, "steps": total,
-        "regulation": protocol.regulation, "inference": protocol.inference,
-        "human": {"kind": "mouse perturbation (MuJoCo viewer)", "max_force": cap, "scripted_second_hand": bool(scripted_hand),
-                  **({"scripted": protocol.human} if scripted_hand else {})},
-        "mode": "interact", "overrides": {}, "version": __version__,
-        "network_hz": sim.network_hz, "physics_hz": sim.physics_hz, "observed_joints": list(sim.observed_joints),
-    }
-    writer = RunLogWriter(out_path, metadata, force=force)
+    metadata = dict(ep.metadata, mode="interact", human={
+        "kind": "mouse perturbation (MuJoCo viewer)", "max_force": cap, "scripted_second_hand": bool(scripted_hand),
+        **({"scripted": protocol.human} if scripted_hand else {})})
+    writer = RunLogWriter(ep.out_path, metadata, force=ep.force)
     writer.add_metadata("geometry", {"geoms": sim.geometry()})
-    split = regime_split(protocol.regulation)
-    overlay = Overlay(protocol.regulation, split)
+    overlay = Overlay(protocol.regulation, regime_split(protocol.regulation))
+    no_intent = np.full(4, np.nan)  # the person's intent is not known: human_share is NaN
 
     t0 = time.perf_counter()
-    pending, done, switches, ended = None, 0, 0, "steps"
-    observers, points = None, None
+    pending, state, done, switches, ended = None, None, 0, 0, "steps"
+    observers = None
     try:
         obs = sim.reset()
         if own_viewer:
@@ -372,22 +357,26 @@ def run_interactive(task, model_path, out_path, policy: str = "adaptive", seed: 
         with StopFlag() as stop:
             for t in range(total + 1):
                 x_t = normalise(obs.q)
-                if pending is not None:
-                    pending["pred_error"] = prospective_prediction_error(pending["x_pred"], x_t)
+                if pending is not None:  # row t - 1 is complete: its step has run
+                    pending.update(consequence(pending, obs, x_t))
+                    pending.update(_where_pushed(pending, human))
                     writer.write_step(pending)
+                    observers.step(pending, state)
+                    overlay.update(viewer, pending, np.linalg.norm(np.reshape(pending["human_force_vec"], (2, 3)), axis=1))
                     done += 1
                 if t == total:
                     break
                 if stop.stopped or not viewer.is_running():
                     ended = f"signal {stop.signal_name}" if stop.stopped else "viewer closed"
                     break
-                inf = infer(er, regulator, x_t)
+                inf = infer(ep.er, ep.regulator, x_t)
                 switches += int(inf.switched)
-                pending = _record(t, obs, x_t, inf, er.iterations, sim.schedule(t) if scripted_hand else None, points)
+                phase, primitive = sim.schedule(t) if scripted_hand else ("free", "")
+                pending = step_record(t, obs, phase, primitive, obs.q, x_t, inf, ep.er.iterations,
+                                      x_human=sim.intention(t) if scripted_hand else no_intent)
                 writer.write_states(t, obs.time, inf.w, inf.res.d_l1, inf.res.d_l2)
                 writer.write_transforms(t, obs.time, *sim.link_poses())
-                observers.step(step_frame(pending, inf.res, sim))
-                overlay.update(viewer, pending, np.linalg.norm(np.reshape(pending["human_force_vec"], (2, 3)), axis=1))
+                state = capture(inf.res, sim)
                 if on_step is not None:
                     on_step(t, viewer, sim)
                 human.begin_network_step()
@@ -396,7 +385,6 @@ def run_interactive(task, model_path, out_path, policy: str = "adaptive", seed: 
                 except SimulationDiverged as e:
                     ended = f"diverged: {e}"
                     break
-                points = _grab_points(human, obs)
     except BaseException:
         writer.discard()
         raise
@@ -408,28 +396,20 @@ def run_interactive(task, model_path, out_path, policy: str = "adaptive", seed: 
     if ended != "steps":
         writer.add_metadata("interrupted", {"ended": ended, "completed_steps": str(done)})
     writer.close()
-    return InteractResult(path=out_path, steps=done, ended=ended, wall_s=time.perf_counter() - t0,
+    return InteractResult(path=ep.out_path, steps=done, ended=ended, wall_s=time.perf_counter() - t0,
                           switches=switches, max_force=cap)
 
 
-def _grab_points(human: PerturbationHuman, obs):
-    """(2, 3): per arm, the mean grab point of the person's drag over the network step just
-    simulated, or the wrist (the scripted hand's grasp site) where the arm was not dragged."""
-    points = np.array(obs.hand_pos, dtype=float).reshape(2, 3).copy()
+def _where_pushed(row: dict, human: PerturbationHuman) -> dict:
+    """Row t's phase and force origin after its env step: 'interaction' where anyone pushed
+    (the row's phase otherwise), and per dragged arm the mean grab point over the step's
+    physics in ``hand_pos`` (an undragged arm keeps its wrist at the observation)."""
+    out = {}
+    if np.any(np.linalg.norm(np.reshape(row["human_force_vec"], (2, 3)), axis=1) > 1e-9):
+        out["phase"] = "interaction"
+    points = np.array(row["hand_pos"], dtype=float).reshape(2, 3)
     for arm in range(2):
         if human.pushed[arm]:
             points[arm] = human.point_sum[arm] / human.pushed[arm]
-    return points
-
-
-def _record(t, obs, x_t, inf, iterations, schedule, points):
-    """Step t's record. Its force is the observation's: the mean over the physics steps that
-    led to X_t, drawn from where it acted (``points``, from ``_grab_points``). Phase
-    'interaction' while someone pushes (the person, or the scripted hand's ``schedule`` =
-    (phase, primitive) of step t where it is on), else 'free'."""
-    from torobo_sim.runner.step import step_record
-
-    pushed = bool(np.any(np.linalg.norm(np.reshape(obs.human_force_vec, (2, 3)), axis=1) > 1e-9))
-    phase, primitive = schedule if schedule is not None else ("free", "")
-    return step_record(t, obs, "interaction" if pushed else phase, primitive, obs.q, x_t, inf, iterations,
-                       hand_pos=obs.hand_pos if points is None else points)
+    out["hand_pos"] = points
+    return out
