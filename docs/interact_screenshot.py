@@ -6,7 +6,8 @@ real X mouse events (xdotool), the screenshot taken mid-drag (ImageMagick's ``im
 
 The mouse goes where the left forearm is on screen at that moment (its grab point projected
 through the viewer's camera), double-clicks it (select), then holds Ctrl + the right button and
-moves up and outward, as a person pulls the arm; the session's log shows the pull as the human
+moves up and outward, as a person pulls the arm (clicking again until the viewer has
+selected it: the arm moves, and a click can miss); the session's log shows the pull as the human
 force. Nothing here is used by the package.
 """
 
@@ -24,9 +25,7 @@ from torobo_sim import paths
 from torobo_sim.runner.interact import run_interactive
 
 GRAB_POINT = np.array([0.0, 0.0, 0.15])  # on the left forearm, in its frame
-SELECT_AT, DRAG_FROM, DRAG_TO, SHOT_AT, STEPS = 25, 27, 64, 62, 75  # network steps
-
-
+SELECT_FROM, DRAG_STEPS, SHOT_AFTER, STEPS = 25, 36, 34, 120  # network steps
 def xdo(*args) -> None:
     subprocess.run(["xdotool", *map(str, args)], check=True)
 
@@ -49,26 +48,35 @@ def pixel(viewer, model, data, point) -> tuple[int, int]:
 
 
 class Person:
+    """Double-clicks the left forearm (again each step until the viewer has selected a left
+    arm link: the arm moves, and a click can miss), then drags it for DRAG_STEPS steps."""
+
     def __init__(self, shot: Path):
-        self.shot, self.start = shot, None
+        self.shot, self.start, self.selected_at = shot, None, None
 
     def __call__(self, t, viewer, sim):
         m, d = sim.physics.model.ptr, sim.physics.data.ptr
         b = m.body("left_arm/link_5").id
         here = pixel(viewer, m, d, d.xpos[b] + d.xmat[b].reshape(3, 3) @ GRAB_POINT)
-        if t == SELECT_AT:  # a double click: both presses in one burst, as one poll sees them
-            xdo("mousemove", *here, "mousedown", 1, "mouseup", 1, "mousedown", 1, "mouseup", 1)
-        elif t == DRAG_FROM:
-            self.start = here
-            xdo("mousemove", *here, "keydown", "ctrl", "mousedown", 3)
-        elif DRAG_FROM < t <= DRAG_TO:
-            k = t - DRAG_FROM
+        if t < SELECT_FROM:
+            return
+        if self.selected_at is None:
+            with viewer.lock():
+                sel = int(viewer.perturb.select)
+            if sel > 0 and m.body(sel).name.startswith("left_arm/"):
+                self.selected_at, self.start = t, here
+                xdo("mousemove", *here, "keydown", "ctrl", "mousedown", 3)
+            else:  # a double click: both presses in one burst, as one poll of the viewer sees them
+                xdo("mousemove", *here, "mousedown", 1, "mouseup", 1, "mousedown", 1, "mouseup", 1)
+            return
+        k = t - self.selected_at
+        if k <= DRAG_STEPS:
             xdo("mousemove", self.start[0] + 4 * k, self.start[1] - 5 * k)
-            if t == SHOT_AT:
+            if k == SHOT_AFTER:
                 subprocess.run(["import", "-window", "root", "-crop",
                                 f"{viewer.viewport.width}x{viewer.viewport.height}+0+0", "+repage", str(self.shot)],
                                check=True)
-            if t == DRAG_TO:
+            if k == DRAG_STEPS:
                 xdo("mouseup", 3, "keyup", "ctrl")
 
 
@@ -81,8 +89,8 @@ def main(argv):
 
     s = read_run(res.path).steps
     print(f"{shot}: {res.steps} steps; peak human force {s['human_force'].max():.1f} N, E_r up to "
-          f"{s['recon_error_avg'][SELECT_AT:].max():.4f}, excess torque up to {s['excess_torque'][DRAG_FROM:].max():.1f} N*m; "
-          f"log {res.path}")
+          f"{s['recon_error_avg'][SELECT_FROM:].max():.4f}, excess torque up to {s['excess_torque'][SELECT_FROM:].max():.1f} "
+          f"N*m, w down to {s['w'].min():g}; log {res.path}")
     return 0 if s["human_force"].max() > 0 else 1
 
 

@@ -89,8 +89,8 @@ def test_the_drag_raises_e_r_and_the_excess_torque(sessions):
     (_, _, log), (_, _, calm) = sessions
     s, c = log.steps, calm.steps
     during = slice(GRAB + 5, LET_GO + 5)
-    assert s["recon_error_avg"][during].mean() > 1.5 * c["recon_error_avg"][during].mean()  # 2.4x when written
-    assert s["excess_torque"][during].mean() > 5 * c["excess_torque"][during].mean()  # 28x when written
+    assert s["recon_error_avg"][during].mean() > 1.5 * c["recon_error_avg"][during].mean()  # 12.7x when written
+    assert s["excess_torque"][during].mean() > 5 * c["excess_torque"][during].mean()  # 47x when written
     assert np.array_equal(s["recon_error_avg"][: GRAB + 1], c["recon_error_avg"][: GRAB + 1])  # same until touched
 
 

@@ -47,7 +47,9 @@ def layout() -> dict:
     panels = {
         "3D!robot": three_d,
         "Plot!w": _plot("meta-prior w (high >= sqrt(w_H w_L))", [_series("w", "w", COLOURS[0])]),
-        "Plot!E_r": _plot("E_r (window-mean reconstruction error)", [_series("recon_error_avg", "E_r", COLOURS[1])]),
+        "Plot!E_r": _plot("E_r: the window mean, and the E_r the regulator reads",
+                          [_series("recon_error_avg", "E_r", COLOURS[1]),
+                           _series("regulator_input", "regulator input", COLOURS[2])]),
         "Plot!torque": _plot("excess torque (N*m) and human force (N)",
                              [_series("excess_torque", "excess torque", COLOURS[4]),
                               _series("human_force", "human force", COLOURS[3])]),

@@ -203,8 +203,9 @@ class ViewerLink:
 
 
 class Overlay:
-    """w, E_r, the excess torque and the force, as text and two figures over the viewer (the
-    E_r figure with the regulator's two thresholds)."""
+    """w, E_r, the excess torque and the force, as text and two figures over the viewer: the
+    E_r the regulator reads (``regulator_input``: the window-mean E_r, or its online form
+    where the task says so) against its two thresholds, and the excess torque."""
 
     def __init__(self, regulation: dict, split: float):
         self.split = split
@@ -239,12 +240,12 @@ class Overlay:
     def update(self, viewer, record: dict, force_lr) -> None:
         import mujoco
 
-        self.er.append(record["recon_error_avg"])
+        self.er.append(record.get("regulator_input", record["recon_error_avg"]))
         self.tau.append(record["excess_torque"])
         regime = "high" if record["w"] >= self.split else "low"
-        names = "step\nmeta-prior w\nregime\nE_r\nexcess torque\nforce left / right"
+        names = "step\nmeta-prior w\nregime\nE_r\nE_r the regulator reads\nexcess torque\nforce left / right"
         values = (f"{record['step']}\n{record['w']:.3g}\n{regime}\n{record['recon_error_avg']:.4f}\n"
-                  f"{record['excess_torque']:.2f} N*m\n{force_lr[0]:.1f} / {force_lr[1]:.1f} N")
+                  f"{self.er[-1]:.4f}\n{record['excess_torque']:.2f} N*m\n{force_lr[0]:.1f} / {force_lr[1]:.1f} N")
         viewer.set_texts([(mujoco.mjtFontScale.mjFONTSCALE_150, mujoco.mjtGridPos.mjGRID_TOPLEFT, names, values)])
         vp = viewer.viewport
         if vp is None:
@@ -254,7 +255,7 @@ class Overlay:
         er_rgb = [0.17, 0.63, 0.17] if regime == "high" else [1.0, 0.5, 0.05]
         lo, hi = self.thresholds
         n = len(self.er)
-        er = self._figure("E_r (green: high w, orange: low w)",
+        er = self._figure("E_r the regulator reads",
                           [(list(self.er), er_rgb, "E_r"), ([lo] * n, [0.6, 0.6, 0.6], "Thr_L"),
                            ([hi] * n, [0.9, 0.9, 0.9], "Thr_H")], 1.5 * hi)
         tau = self._figure("excess torque (N*m)", [(list(self.tau), [0.3, 0.6, 1.0], "excess torque")], 5.0)

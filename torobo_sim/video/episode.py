@@ -24,7 +24,7 @@ from torobo_sim.fileio import check_output_path
 
 MAX_FPS = 120
 QUALITIES = ("fast", "full")  # fast: no shadows, no anti-aliasing; full: scene.xml's own settings
-PLOTS = (("w", "meta-prior w"), ("recon_error_avg", "E_r"), ("excess_torque", "excess torque (N*m)"))
+PLOTS = (("w", "meta-prior w"), ("regulator_input", "E_r the regulator reads"), ("excess_torque", "excess torque (N*m)"))
 
 
 @dataclass
@@ -81,7 +81,9 @@ def load_episode(path) -> Episode:
     w = np.asarray(s["w"], float)
     n = len(w)
     return Episode(steps=np.asarray(s["step"]), times=np.asarray(s.get("time", s["step"] / 10.0), float),
-                   series={k: np.asarray(s[k], float) for k in ("w", "recon_error_avg", "excess_torque", "human_force")},
+                   series={**{k: np.asarray(s[k], float) for k in ("w", "recon_error_avg", "excess_torque", "human_force")},
+                           # the E_r the regulator compared with its thresholds (logs before schema 2: the window mean)
+                           "regulator_input": np.asarray(s.get("regulator_input", s["recon_error_avg"]), float)},
                    hand_pos=_pairs(s, "hand_pos", n), force_vec=_pairs(s, "human_force_vec", n),
                    regime=np.array([regime(v, split) for v in w]), regulation=reg,
                    network_hz=float(meta.get("network_hz", 10.0)), joints=joints, links=links,
@@ -194,7 +196,7 @@ class OverlayPainter:
         else:
             full = self.ep.series[key]
             top_value = max(float(np.nanmax(full)) if full.size else 1.0, 1e-9)
-            if key == "recon_error_avg":
+            if key == "regulator_input":
                 top_value = max(top_value, 1.2 * float(reg.get("thr_high", 0.0)))
             u = v / top_value
         return bottom - np.clip(u, 0, 1) * (bottom - top)
@@ -208,7 +210,7 @@ class OverlayPainter:
         for (key, label), (x0, x1) in zip(PLOTS, self.panels):
             d.text((x0, 4), label, fill=(230, 230, 230, 255), font=self.small)
             d.rectangle([x0, top, x1, bottom], outline=(90, 90, 90, 255))
-            if key == "recon_error_avg":
+            if key == "regulator_input":
                 for thr in ("thr_low", "thr_high"):
                     if thr in self.ep.regulation:
                         y = float(self._y(key, [self.ep.regulation[thr]], top, bottom)[0])
@@ -237,11 +239,13 @@ class OverlayPainter:
             d.line([x, self.H - self.strip_h + top, x, self.H - self.strip_h + bottom], fill=(255, 255, 255, 255), width=2)
         s = ep.series
         lines = [ep.title, f"step {int(ep.steps[row])}   t = {ep.times[row]:.1f} s",
-                 f"w = {s['w'][row]:.3g}  ({ep.regime[row]}-w regime)", f"E_r = {s['recon_error_avg'][row]:.4f}",
+                 f"w = {s['w'][row]:.3g}  ({ep.regime[row]}-w regime)",
+                 f"E_r = {s['recon_error_avg'][row]:.4f}  (regulator reads {s['regulator_input'][row]:.4f})",
                  f"excess torque = {s['excess_torque'][row]:.2f} N*m", f"human force = {s['human_force'][row]:.1f} N"]
         pad = self.border + 6
         line_h = self.font.size + 4
-        d.rectangle([self.border, self.border, self.border + int(0.42 * self.W), self.border + 2 * 6 + line_h * len(lines)],
+        width = max(d.textlength(text, font=self.font) for text in lines)
+        d.rectangle([self.border, self.border, pad + int(width) + 6, self.border + 2 * 6 + line_h * len(lines)],
                     fill=(15, 15, 20, 160))
         for i, text in enumerate(lines):
             d.text((pad, pad + i * line_h), text, fill=(240, 240, 240, 255), font=self.font)
