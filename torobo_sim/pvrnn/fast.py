@@ -1,9 +1,21 @@
 """Fast error-regression kernels: numba, hand-written forward and reverse-mode backward over a
 window, gradients w.r.t. the window's A only (weights frozen), float64, preallocated buffers.
 
-The maths is exactly ``model.py`` (same equations, same order); ``tests/test_pvrnn_fast.py``
-checks loss and gradients against the autograd reference. Layout:
+The maths is exactly ``model.py``: the same equations with the same operations in the same
+order, so the two agree to rounding (``tests/test_pvrnn_fast.py`` checks loss and gradients
+against the autograd reference). ``_forward`` is ``PVRNN.forward`` block by block: posterior
+and z for all steps (they do not depend on the state), the state recurrence, then priors, KL
+and outputs for all steps; each block is one kernel named after the ``model.py`` function it
+mirrors. ``_backward`` runs the same blocks in reverse.
 
+Layout:
+
+- ``Weights`` (one ``Layer`` per layer, index 0 bottom, 1 top, and the output weights),
+  ``Buffers`` (one ``LayerBuffers`` per layer, the window's outputs, Adam's state) and
+  ``Window`` (one call's inputs) group the arrays; the kernels loop over the layers, except
+  the state recurrence (forward and backward), which is written out for model.py's two
+  layers like ``PVRNN._fused_updates``: a loop over layers inside the time loop, or one
+  helper call per layer and step, costs 1.1x-3x (numba reference-counts the arrays each time).
 - A window's adaptive variables are one array ``a`` (T, 2*Z1 + 2*Z2), columns
   [A_mu^1 | A_sigma^1 | A_mu^2 | A_sigma^2]; ``eps`` (T, Z1 + Z2) the fixed reparameterisation
   noise [eps^1 | eps^2]; the gradient has ``a``'s layout.
@@ -15,22 +27,132 @@ checks loss and gradients against the autograd reference. Layout:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
 
 NJ = dict(cache=True, fastmath=False, nogil=True, boundscheck=False)
+INLINE = dict(cache=True, fastmath=False, inline="always")
 
 
-@nb.njit(cache=True, fastmath=False, inline="always")
+# ---------------------------------------------------------------- the arrays
+
+
+class Layer(NamedTuple):
+    """One layer's frozen weights in the fast path's layout (float64, contiguous)."""
+
+    W: np.ndarray   # (D, D + Z + D_other) drive from [d_{t-1} | z_t | d^other_{t-1}]: w_dd | w_zd | w_top_down (w_bottom_up)
+    WT: np.ndarray  # W transposed
+    b: np.ndarray   # (D,) b^l_h (w_dd's bias)
+    P: np.ndarray   # (2Z, D) prior weights, rows [mu (Z) | log sigma (Z)]: prior_mu ; prior_sigma
+    PT: np.ndarray  # P transposed
+    p: np.ndarray   # (2Z,) prior biases
+    tau: float
+    a0: int         # first column of this layer's [A_mu | A_sigma] in ``a``
+    e0: int         # first column of this layer's eps in ``eps``
+
+
+class Weights(NamedTuple):
+    """A model's frozen weights: ``layers`` (bottom, top) and the output from the bottom layer."""
+
+    layers: tuple
+    Wo: np.ndarray   # (O, D1) w_out
+    WoT: np.ndarray
+    bo: np.ndarray   # (O,)
+
+    @classmethod
+    def from_model(cls, model) -> "Weights":
+        def n(t):
+            return np.ascontiguousarray(t.detach().cpu().double().numpy())
+        c = model.config
+        others = (model.w_top_down, model.w_bottom_up)  # into the bottom from the top, into the top from the bottom
+        layers, a0, e0 = [], 0, 0
+        for l, Z in enumerate(c.z_sizes):
+            W = np.concatenate([n(model.w_dd[l].weight), n(model.w_zd[l].weight), n(others[l].weight)], 1)
+            P = np.concatenate([n(model.prior_mu[l].weight), n(model.prior_sigma[l].weight)], 0)
+            p = np.concatenate([n(model.prior_mu[l].bias), n(model.prior_sigma[l].bias)])
+            layers.append(Layer(W, np.ascontiguousarray(W.T), n(model.w_dd[l].bias), P, np.ascontiguousarray(P.T), p,
+                                float(c.taus[l]), a0, e0))
+            a0, e0 = a0 + 2 * Z, e0 + Z
+        Wo = n(model.w_out.weight)
+        return cls(tuple(layers), Wo, np.ascontiguousarray(Wo.T), n(model.w_out.bias))
+
+    @property
+    def O(self) -> int:  # noqa: E743 - the output size, as in the kernels
+        return self.bo.shape[0]
+
+
+class LayerBuffers(NamedTuple):
+    """One layer's values over the window, one row per step."""
+
+    h: np.ndarray    # (T_max, D)
+    d: np.ndarray    # (T_max, D)
+    z: np.ndarray    # (T_max, Z)
+    po: np.ndarray   # (T_max, 2Z) posterior [mu_q | sigma_q]
+    pr: np.ndarray   # (T_max, 2Z) prior [mu_p | sigma_p]
+    lsp: np.ndarray  # (T_max, Z) log sigma_p (the pre-activation)
+    gz: np.ndarray   # (T_max, Z) dF/dz
+    gp: np.ndarray   # (T_max, 2Z) dF/d(prior pre-activations)
+
+
+class Buffers(NamedTuple):
+    """Preallocated buffers for windows of up to ``T_max`` steps."""
+
+    layers: tuple
+    xb: np.ndarray    # (T_max, O) X_bar
+    rec: np.ndarray   # (T_max,) ||X - X_bar||^2
+    kl: np.ndarray    # (T_max, 2) raw KL per layer
+    gy: np.ndarray    # (T_max, O) dF/d(output pre-activation)
+    g: np.ndarray     # (T_max, n_a) dF/da
+    m: np.ndarray     # (T_max, n_a) Adam's moments
+    v: np.ndarray
+    best: np.ndarray  # (T_max, n_a) the best A seen
+
+    @classmethod
+    def allocate(cls, fw: Weights, T_max: int) -> "Buffers":
+        f = lambda *s: np.zeros(s)  # noqa: E731
+        layers = []
+        for lw in fw.layers:
+            D, Z = lw.b.shape[0], lw.p.shape[0] // 2
+            layers.append(LayerBuffers(f(T_max, D), f(T_max, D), f(T_max, Z), f(T_max, 2 * Z), f(T_max, 2 * Z),
+                                       f(T_max, Z), f(T_max, Z), f(T_max, 2 * Z)))
+        n_a = sum(lw.p.shape[0] for lw in fw.layers)
+        return cls(tuple(layers), f(T_max, fw.O), f(T_max), f(T_max, len(layers)), f(T_max, fw.O),
+                   f(T_max, n_a), f(T_max, n_a), f(T_max, n_a), f(T_max, n_a))
+
+
+class Window(NamedTuple):
+    """One call's inputs: the window's A (updated in place by ``_optimise``), eps and X (T rows),
+    the state before its first step per layer, whether that step is the true t = 0, and w."""
+
+    a: np.ndarray
+    eps: np.ndarray
+    x: np.ndarray
+    T: int
+    h0: tuple  # (D_l,) per layer
+    d0: tuple
+    t0: bool
+    w: tuple   # meta-prior per layer
+
+
+def make_window(a, eps, x, state0, t0, w) -> Window:
+    """``state0`` = (h1, d1, h2, d2) as in inference.py, ``w`` = (w1, w2)."""
+    h1, d1, h2, d2 = (np.ascontiguousarray(s, dtype=np.float64) for s in state0)
+    return Window(a, eps, x, len(x), (h1, h2), (d1, d2), bool(t0), (float(w[0]), float(w[1])))
+
+
+# ---------------------------------------------------------------- helpers
+
+
+@nb.njit(**INLINE)
 def _tanh(x):
     """tanh(x) = 1 - 2 / (1 + exp(2x)): one exp (~3x cheaper than libm tanh), exact to ~1e-16
     absolute, saturates correctly (exp overflow -> 1, underflow -> -1)."""
     return 1.0 - 2.0 / (1.0 + math.exp(2.0 * x))
 
 
-@nb.njit(cache=True, fastmath=False, inline="always")
+@nb.njit(**INLINE)
 def _acc_vec_mat(v, M, out, n_in, n_out):
     """out[:n_out] += v[:n_in] @ M[:n_in, :n_out], four rows of M per pass (fewer loads and
     stores of ``out``; the inner loop over the output index vectorises without fastmath)."""
@@ -47,134 +169,108 @@ def _acc_vec_mat(v, M, out, n_in, n_out):
         j += 1
 
 
-@dataclass
-class FastWeights:
-    """A model's frozen weights in the fast path's layout (float64, contiguous)."""
-
-    D1: int; D2: int; Z1: int; Z2: int; O: int
-    tau1: float; tau2: float
-    W1: np.ndarray; W1T: np.ndarray; b1: np.ndarray  # layer 1 drive from [d1 | z1 | d2]
-    W2: np.ndarray; W2T: np.ndarray; b2: np.ndarray  # layer 2 drive from [d2 | z2 | d1]
-    P1: np.ndarray; P1T: np.ndarray; p1: np.ndarray  # prior 1: rows [mu (Z1) | log sigma (Z1)]
-    P2: np.ndarray; P2T: np.ndarray; p2: np.ndarray
-    Wo: np.ndarray; WoT: np.ndarray; bo: np.ndarray
-
-    @classmethod
-    def from_model(cls, model) -> "FastWeights":
-        def n(t):
-            return np.ascontiguousarray(t.detach().cpu().double().numpy())
-        c = model.config
-        (D1, D2), (Z1, Z2) = c.d_sizes, c.z_sizes
-        W1 = np.concatenate([n(model.w_dd[0].weight), n(model.w_zd[0].weight), n(model.w_top_down.weight)], 1)
-        W2 = np.concatenate([n(model.w_dd[1].weight), n(model.w_zd[1].weight), n(model.w_bottom_up.weight)], 1)
-        P1 = np.concatenate([n(model.prior_mu[0].weight), n(model.prior_sigma[0].weight)], 0)
-        P2 = np.concatenate([n(model.prior_mu[1].weight), n(model.prior_sigma[1].weight)], 0)
-        p1 = np.concatenate([n(model.prior_mu[0].bias), n(model.prior_sigma[0].bias)])
-        p2 = np.concatenate([n(model.prior_mu[1].bias), n(model.prior_sigma[1].bias)])
-        Wo = n(model.w_out.weight)
-        T = np.ascontiguousarray
-        return cls(D1, D2, Z1, Z2, c.out_dim, float(c.taus[0]), float(c.taus[1]),
-                   W1, T(W1.T), n(model.w_dd[0].bias), W2, T(W2.T), n(model.w_dd[1].bias),
-                   P1, T(P1.T), p1, P2, T(P2.T), p2, Wo, T(Wo.T), n(model.w_out.bias))
-
-    def args(self):
-        return (self.W1, self.W1T, self.b1, self.W2, self.W2T, self.b2, self.P1, self.P1T, self.p1,
-                self.P2, self.P2T, self.p2, self.Wo, self.WoT, self.bo, self.tau1, self.tau2)
+# ---------------------------------------------------------------- forward: PVRNN.forward's blocks
 
 
-class Buffers:
-    """Preallocated per-window buffers (sized for ``T_max`` steps)."""
-
-    def __init__(self, fw: FastWeights, T_max: int):
-        D1, D2, Z1, Z2, O = fw.D1, fw.D2, fw.Z1, fw.Z2, fw.O
-        f = lambda *s: np.zeros(s)  # noqa: E731
-        self.h1, self.d1, self.h2, self.d2 = f(T_max, D1), f(T_max, D1), f(T_max, D2), f(T_max, D2)
-        self.pr1, self.pr2 = f(T_max, 2 * Z1), f(T_max, 2 * Z2)  # [mu_p | sigma_p]
-        self.po1, self.po2 = f(T_max, 2 * Z1), f(T_max, 2 * Z2)  # [mu_q | sigma_q]
-        self.xb = f(T_max, O)
-        self.rec, self.kl = f(T_max), f(T_max, 2)
-        self.lsp1, self.lsp2 = f(T_max, Z1), f(T_max, Z2)  # log sigma_p (pre-activation)
-        self.work = f(4 * (D1 + D2 + Z1 + Z2 + O) + 16)
-
-    def args(self):
-        return (self.h1, self.d1, self.h2, self.d2, self.pr1, self.pr2, self.po1, self.po2,
-                self.xb, self.rec, self.kl, self.lsp1, self.lsp2)
-
-
-@nb.njit(**NJ)
-def _forward(W1, W1T, b1, W2, W2T, b2, P1, P1T, p1, P2, P2T, p2, Wo, WoT, bo, tau1, tau2,
-             a, eps, x, T, h10, d10, h20, d20, t0, w1, w2,
-             h1, d1, h2, d2, pr1, pr2, po1, po2, xb, rec, kl, lsp1, lsp2):
-    """Posterior pass over the window's T steps; fills the buffers and returns F."""
-    D1 = b1.shape[0]; D2 = b2.shape[0]; Z1 = p1.shape[0] // 2; Z2 = p2.shape[0] // 2; O = bo.shape[0]
-    z1 = np.empty(Z1); z2 = np.empty(Z2); u1 = np.empty(D1); u2 = np.empty(D2); y = np.empty(O)
-    in1 = np.empty(D1 + Z1 + D2); in2 = np.empty(D2 + Z2 + D1)
-    F = 0.0
+@nb.njit(**INLINE)
+def _posterior_sample_z(lw, lb, a, eps, T):
+    """model.posterior and model.sample_z of one layer for steps 0..T-1:
+    mu_q = tanh(A_mu),  sigma_q = exp(A_sigma),  z = mu_q + sigma_q eps."""
+    Z = lb.z.shape[1]; a0 = lw.a0; e0 = lw.e0
+    po = lb.po; z = lb.z
     for t in range(T):
+        for i in range(Z):
+            mq = _tanh(a[t, a0 + i]); sq = math.exp(a[t, a0 + Z + i])
+            po[t, i] = mq; po[t, Z + i] = sq
+            z[t, i] = mq + sq * eps[t, e0 + i]
+
+
+@nb.njit(**INLINE)
+def _state_updates(fw, buf, win):
+    """PVRNN._fused_updates: model.state_update of both layers for steps 0..T-1, each from
+    the previous step's states (the true recurrence, written out for the two layers):
+
+        h^l_t = (1 - 1/tau^l) h^l_{t-1} + (1/tau^l) (b^l + W^l [d^l_{t-1} | z^l_t | d^other_{t-1}]),  d^l_t = tanh(h^l_t)
+    """
+    L1, L2 = fw.layers; B1, B2 = buf.layers
+    W1T = L1.WT; b1 = L1.b; tau1 = L1.tau; W2T = L2.WT; b2 = L2.b; tau2 = L2.tau
+    h1 = B1.h; d1 = B1.d; z1 = B1.z; h2 = B2.h; d2 = B2.d; z2 = B2.z
+    h10, h20 = win.h0; d10, d20 = win.d0
+    D1 = b1.shape[0]; D2 = b2.shape[0]; Z1 = z1.shape[1]; Z2 = z2.shape[1]
+    u1 = np.empty(D1); u2 = np.empty(D2)
+    in1 = np.empty(D1 + Z1 + D2); in2 = np.empty(D2 + Z2 + D1)
+    c1 = 1.0 - 1.0 / tau1; c2 = 1.0 - 1.0 / tau2
+    for t in range(win.T):
         if t == 0:
             hp1 = h10; dp1 = d10; hp2 = h20; dp2 = d20
         else:
             hp1 = h1[t - 1]; dp1 = d1[t - 1]; hp2 = h2[t - 1]; dp2 = d2[t - 1]
-        # priors from the previous d (unit Gaussian at the true t = 0)
-        if t == 0 and t0:
-            for i in range(Z1):
-                pr1[t, i] = 0.0; pr1[t, Z1 + i] = 1.0; lsp1[t, i] = 0.0
-            for i in range(Z2):
-                pr2[t, i] = 0.0; pr2[t, Z2 + i] = 1.0; lsp2[t, i] = 0.0
-        else:
-            for i in range(2 * Z1):
-                pr1[t, i] = p1[i]
-            _acc_vec_mat(dp1, P1T, pr1[t], D1, 2 * Z1)
-            for i in range(2 * Z2):
-                pr2[t, i] = p2[i]
-            _acc_vec_mat(dp2, P2T, pr2[t], D2, 2 * Z2)
-            for i in range(Z1):
-                lsp1[t, i] = pr1[t, Z1 + i]
-                pr1[t, i] = _tanh(pr1[t, i]); pr1[t, Z1 + i] = math.exp(pr1[t, Z1 + i])
-            for i in range(Z2):
-                lsp2[t, i] = pr2[t, Z2 + i]
-                pr2[t, i] = _tanh(pr2[t, i]); pr2[t, Z2 + i] = math.exp(pr2[t, Z2 + i])
-        # posteriors, z, KL
-        k1 = 0.0
-        for i in range(Z1):
-            mq = _tanh(a[t, i]); sq = math.exp(a[t, Z1 + i])
-            po1[t, i] = mq; po1[t, Z1 + i] = sq
-            z1[i] = mq + sq * eps[t, i]
-            mp = pr1[t, i]; sp = pr1[t, Z1 + i]
-            k1 += lsp1[t, i] - a[t, Z1 + i] + (sq * sq + (mq - mp) ** 2) / (2.0 * sp * sp) - 0.5
-        k2 = 0.0
-        o2 = 2 * Z1
-        for i in range(Z2):
-            mq = _tanh(a[t, o2 + i]); sq = math.exp(a[t, o2 + Z2 + i])
-            po2[t, i] = mq; po2[t, Z2 + i] = sq
-            z2[i] = mq + sq * eps[t, Z1 + i]
-            mp = pr2[t, i]; sp = pr2[t, Z2 + i]
-            k2 += lsp2[t, i] - a[t, o2 + Z2 + i] + (sq * sq + (mq - mp) ** 2) / (2.0 * sp * sp) - 0.5
-        kl[t, 0] = k1; kl[t, 1] = k2
-        # leaky-integrator updates from the previous states (both layers in parallel):
-        # u1 = b1 + [d1_{t-1} | z1 | d2_{t-1}] @ W1^T,  u2 = b2 + [d2_{t-1} | z2 | d1_{t-1}] @ W2^T
+        # u1 = b1 + [d1_{t-1} | z1_t | d2_{t-1}] @ W1^T,  u2 = b2 + [d2_{t-1} | z2_t | d1_{t-1}] @ W2^T
         for j in range(D1):
             in1[j] = dp1[j]; in2[D2 + Z2 + j] = dp1[j]
         for j in range(D2):
             in1[D1 + Z1 + j] = dp2[j]; in2[j] = dp2[j]
         for j in range(Z1):
-            in1[D1 + j] = z1[j]
+            in1[D1 + j] = z1[t, j]
         for j in range(Z2):
-            in2[D2 + j] = z2[j]
+            in2[D2 + j] = z2[t, j]
         for i in range(D1):
             u1[i] = b1[i]
         for i in range(D2):
             u2[i] = b2[i]
         _acc_vec_mat(in1, W1T, u1, D1 + Z1 + D2, D1)
         _acc_vec_mat(in2, W2T, u2, D2 + Z2 + D1, D2)
-        c1 = 1.0 - 1.0 / tau1; c2 = 1.0 - 1.0 / tau2
         for i in range(D1):
             hv = c1 * hp1[i] + u1[i] / tau1
             h1[t, i] = hv; d1[t, i] = _tanh(hv)
         for i in range(D2):
             hv = c2 * hp2[i] + u2[i] / tau2
             h2[t, i] = hv; d2[t, i] = _tanh(hv)
-        # output and reconstruction error
+
+
+@nb.njit(**INLINE)
+def _prior(lw, lb, d_before, T, unit_first):
+    """model.prior of one layer for steps 0..T-1, each from the previous step's d (``d_before``
+    at step 0):  mu_p = tanh(W d^l_{t-1} + b),  sigma_p = exp(W' d^l_{t-1} + b');  N(0, 1) at
+    step 0 when ``unit_first`` (the true t = 0). Fills pr = [mu_p | sigma_p], lsp = log sigma_p."""
+    PT = lw.PT; p = lw.p; pr = lb.pr; lsp = lb.lsp; d = lb.d
+    D = d.shape[1]; Z = lsp.shape[1]
+    for t in range(T):
+        if t == 0 and unit_first:
+            for i in range(Z):
+                pr[t, i] = 0.0; pr[t, Z + i] = 1.0; lsp[t, i] = 0.0
+            continue
+        for i in range(2 * Z):
+            pr[t, i] = p[i]
+        _acc_vec_mat(d_before if t == 0 else d[t - 1], PT, pr[t], D, 2 * Z)
+        for i in range(Z):
+            lsp[t, i] = pr[t, Z + i]
+            pr[t, i] = _tanh(pr[t, i]); pr[t, Z + i] = math.exp(pr[t, Z + i])
+
+
+@nb.njit(**INLINE)
+def _kl_diag_gaussians(lw, lb, a, T, kl, l):
+    """model.kl_diag_gaussians of one layer for steps 0..T-1 (log sigma_q = A_sigma) into kl[:, l]:
+
+        KL = sum_i [ log sigma_p,i - log sigma_q,i + (sigma_q,i^2 + (mu_q,i - mu_p,i)^2) / (2 sigma_p,i^2) - 1/2 ]
+    """
+    Z = lb.lsp.shape[1]; a0 = lw.a0; po = lb.po; pr = lb.pr; lsp = lb.lsp
+    for t in range(T):
+        k = 0.0
+        for i in range(Z):
+            mq = po[t, i]; sq = po[t, Z + i]; mp = pr[t, i]; sp = pr[t, Z + i]
+            k += lsp[t, i] - a[t, a0 + Z + i] + (sq * sq + (mq - mp) ** 2) / (2.0 * sp * sp) - 0.5
+        kl[t, l] = k
+
+
+@nb.njit(**INLINE)
+def _output_reconstruction(fw, d1, x, T, xb, rec):
+    """model.output and model.reconstruction_error for steps 0..T-1:
+    X_bar_t = tanh(W_out d^1_t + b_out),  rec_t = ||X_t - X_bar_t||^2."""
+    WoT = fw.WoT; bo = fw.bo
+    O = bo.shape[0]; D1 = d1.shape[1]
+    y = np.empty(O)
+    for t in range(T):
         for i in range(O):
             y[i] = bo[i]
         _acc_vec_mat(d1[t], WoT, y, D1, O)
@@ -183,30 +279,85 @@ def _forward(W1, W1T, b1, W2, W2T, b2, P1, P1T, p1, P2, P2T, p2, Wo, WoT, bo, ta
             xv = _tanh(y[i]); xb[t, i] = xv
             r += (x[t, i] - xv) ** 2
         rec[t] = r
-        F += r + w1 * k1 + w2 * k2
+
+
+@nb.njit(**INLINE)
+def _free_energy(rec, kl, w, T):
+    """model.free_energy:  F = sum_t [ ||X_t - X_bar_t||^2 + sum_l w^l KL^l_t ]."""
+    F = 0.0
+    for t in range(T):
+        r = rec[t]
+        for l in range(len(w)):
+            r += w[l] * kl[t, l]
+        F += r
     return F
 
 
 @nb.njit(**NJ)
-def _backward(W1, W1T, b1, W2, W2T, b2, P1, P1T, p1, P2, P2T, p2, Wo, WoT, bo, tau1, tau2,
-              a, eps, x, T, h10, d10, h20, d20, t0, w1, w2,
-              h1, d1, h2, d2, pr1, pr2, po1, po2, xb, rec, kl, lsp1, lsp2, g):
-    """Reverse-mode gradient dF/da (T, 2*Z1 + 2*Z2) from the buffers of ``_forward``."""
-    D1 = b1.shape[0]; D2 = b2.shape[0]; Z1 = p1.shape[0] // 2; Z2 = p2.shape[0] // 2; O = bo.shape[0]
+def _forward(fw, buf, win):
+    """PVRNN.forward and model.free_energy: the posterior pass over the window's T steps;
+    fills the buffers and returns F."""
+    T = win.T
+    for l in range(len(fw.layers)):
+        _posterior_sample_z(fw.layers[l], buf.layers[l], win.a, win.eps, T)
+    _state_updates(fw, buf, win)
+    for l in range(len(fw.layers)):
+        _prior(fw.layers[l], buf.layers[l], win.d0[l], T, win.t0)
+        _kl_diag_gaussians(fw.layers[l], buf.layers[l], win.a, T, buf.kl, l)
+    _output_reconstruction(fw, buf.layers[0].d, win.x, T, buf.xb, buf.rec)
+    return _free_energy(buf.rec, buf.kl, win.w, T)
+
+
+# ---------------------------------------------------------------- backward: the same blocks reversed
+
+
+@nb.njit(**INLINE)
+def _output_reconstruction_backward(xb, x, T, gy):
+    """Backward of model.output and model.reconstruction_error to the output's pre-activation:
+    dF/dy_t = -2 (X_t - X_bar_t) (1 - X_bar_t^2)."""
+    for t in range(T):
+        for i in range(xb.shape[1]):
+            xv = xb[t, i]
+            gy[t, i] = -2.0 * (x[t, i] - xv) * (1.0 - xv * xv)
+
+
+@nb.njit(**INLINE)
+def _kl_backward_prior(lb, w, T):
+    """Backward of w * model.kl_diag_gaussians and model.prior to the prior's pre-activations:
+
+        dF/dmu_p = -w (mu_q - mu_p) / sigma_p^2,  dF/dsigma_p = w (1 / sigma_p - (sigma_q^2 + (mu_q - mu_p)^2) / sigma_p^3),
+        through tanh (1 - mu_p^2) and exp (sigma_p).
+    """
+    Z = lb.lsp.shape[1]; po = lb.po; pr = lb.pr; gp = lb.gp
+    for t in range(T):
+        for i in range(Z):
+            mq = po[t, i]; sq = po[t, Z + i]; mp = pr[t, i]; sp = pr[t, Z + i]
+            isp2 = 1.0 / (sp * sp); dm = mq - mp
+            gp[t, i] = -w * dm * isp2 * (1.0 - mp * mp)
+            gp[t, Z + i] = w * (1.0 / sp - (sq * sq + dm * dm) * isp2 / sp) * sp
+
+
+@nb.njit(**INLINE)
+def _state_updates_backward(fw, buf, win):
+    """Backward of PVRNN._fused_updates, steps T-1..0: dF/dd_t (from the output, from the
+    next step's drives and priors) through tanh and the leak,
+
+        dF/dh_t = dF/dd_t (1 - d_t^2) + (1 - 1/tau) dF/dh_{t+1},  dF/d[d_{t-1} | z_t | d^other_{t-1}] = W^T dF/dh_t / tau,
+
+    plus the prior's pre-activation gradient into d_{t-1} (model.prior); stores dF/dz_t."""
+    L1, L2 = fw.layers; B1, B2 = buf.layers
+    W1 = L1.W; P1 = L1.P; tau1 = L1.tau; W2 = L2.W; P2 = L2.P; tau2 = L2.tau
+    d1 = B1.d; gz1 = B1.gz; gp1 = B1.gp; d2 = B2.d; gz2 = B2.gz; gp2 = B2.gp
+    Wo = fw.Wo; gy = buf.gy; t0 = win.t0
+    D1 = d1.shape[1]; D2 = d2.shape[1]; Z1 = gz1.shape[1]; Z2 = gz2.shape[1]; O = Wo.shape[0]
     gd1 = np.zeros(D1); gd2 = np.zeros(D2)  # dF/dd_t from the future (steps > t)
     gh1 = np.zeros(D1); gh2 = np.zeros(D2)  # dF/dh_{t+1} carried back through the leak
     nd1 = np.zeros(D1); nd2 = np.zeros(D2)  # dF/dd_{t-1} being accumulated at step t
-    gu1 = np.empty(D1); gu2 = np.empty(D2); gy = np.empty(O)
-    gz1 = np.empty(Z1); gz2 = np.empty(Z2); gp1 = np.empty(2 * Z1); gp2 = np.empty(2 * Z2)
+    gu1 = np.empty(D1); gu2 = np.empty(D2)
     gin1 = np.empty(D1 + Z1 + D2); gin2 = np.empty(D2 + Z2 + D1)
     c1 = 1.0 - 1.0 / tau1; c2 = 1.0 - 1.0 / tau2
-    for t in range(T - 1, -1, -1):
-        # output: dF/dy = -2 (x - xb) (1 - xb^2); into d1_t
-        for i in range(O):
-            xv = xb[t, i]
-            gy[i] = -2.0 * (x[t, i] - xv) * (1.0 - xv * xv)
-        _acc_vec_mat(gy, Wo, gd1, O, D1)
-        # through tanh and the leak: dF/dh_t, then the drive u_t = tau * ... / tau
+    for t in range(win.T - 1, -1, -1):
+        _acc_vec_mat(gy[t], Wo, gd1, O, D1)  # model.output: into d1_t
         for i in range(D1):
             dv = d1[t, i]
             gh1[i] = gd1[i] * (1.0 - dv * dv) + c1 * gh1[i]
@@ -227,36 +378,49 @@ def _backward(W1, W1T, b1, W2, W2T, b2, P1, P1T, p1, P2, P2T, p2, Wo, WoT, bo, t
         for j in range(D2):
             nd2[j] = gin1[D1 + Z1 + j] + gin2[j]
         for j in range(Z1):
-            gz1[j] = gin1[D1 + j]
+            gz1[t, j] = gin1[D1 + j]
         for j in range(Z2):
-            gz2[j] = gin2[D2 + j]
-        # z = mu_q + sigma_q eps; KL(q || p) weighted by w; into A and into the prior
-        o2 = 2 * Z1
-        for i in range(Z1):
-            mq = po1[t, i]; sq = po1[t, Z1 + i]; mp = pr1[t, i]; sp = pr1[t, Z1 + i]
-            isp2 = 1.0 / (sp * sp); dm = mq - mp
-            gmq = gz1[i] + w1 * dm * isp2
-            gsq = gz1[i] * eps[t, i] + w1 * (sq * isp2 - 1.0 / sq)
-            g[t, i] = gmq * (1.0 - mq * mq)
-            g[t, Z1 + i] = gsq * sq
-            gp1[i] = -w1 * dm * isp2 * (1.0 - mp * mp)  # through tanh of the prior mean
-            gp1[Z1 + i] = w1 * (1.0 / sp - (sq * sq + dm * dm) * isp2 / sp) * sp  # through exp
-        for i in range(Z2):
-            mq = po2[t, i]; sq = po2[t, Z2 + i]; mp = pr2[t, i]; sp = pr2[t, Z2 + i]
-            isp2 = 1.0 / (sp * sp); dm = mq - mp
-            gmq = gz2[i] + w2 * dm * isp2
-            gsq = gz2[i] * eps[t, Z1 + i] + w2 * (sq * isp2 - 1.0 / sq)
-            g[t, o2 + i] = gmq * (1.0 - mq * mq)
-            g[t, o2 + Z2 + i] = gsq * sq
-            gp2[i] = -w2 * dm * isp2 * (1.0 - mp * mp)
-            gp2[Z2 + i] = w2 * (1.0 / sp - (sq * sq + dm * dm) * isp2 / sp) * sp
-        if not (t == 0 and t0):
-            _acc_vec_mat(gp1, P1, nd1, 2 * Z1, D1)
-            _acc_vec_mat(gp2, P2, nd2, 2 * Z2, D2)
+            gz2[t, j] = gin2[D2 + j]
+        if not (t == 0 and t0):  # model.prior: into d_{t-1}
+            _acc_vec_mat(gp1[t], P1, nd1, 2 * Z1, D1)
+            _acc_vec_mat(gp2[t], P2, nd2, 2 * Z2, D2)
         for j in range(D1):
             gd1[j] = nd1[j]
         for j in range(D2):
             gd2[j] = nd2[j]
+
+
+@nb.njit(**INLINE)
+def _posterior_sample_z_backward(lw, lb, eps, w, T, g):
+    """Backward of model.sample_z, model.posterior and w * model.kl_diag_gaussians to A:
+
+        dF/dmu_q = dF/dz + w (mu_q - mu_p) / sigma_p^2,  dF/dsigma_q = dF/dz eps + w (sigma_q / sigma_p^2 - 1 / sigma_q),
+        dF/dA_mu = dF/dmu_q (1 - mu_q^2),  dF/dA_sigma = dF/dsigma_q sigma_q.
+    """
+    Z = lb.gz.shape[1]; a0 = lw.a0; e0 = lw.e0; po = lb.po; pr = lb.pr; gz = lb.gz
+    for t in range(T):
+        for i in range(Z):
+            mq = po[t, i]; sq = po[t, Z + i]; mp = pr[t, i]; sp = pr[t, Z + i]
+            isp2 = 1.0 / (sp * sp); dm = mq - mp
+            gmq = gz[t, i] + w * dm * isp2
+            gsq = gz[t, i] * eps[t, e0 + i] + w * (sq * isp2 - 1.0 / sq)
+            g[t, a0 + i] = gmq * (1.0 - mq * mq)
+            g[t, a0 + Z + i] = gsq * sq
+
+
+@nb.njit(**NJ)
+def _backward(fw, buf, win):
+    """Reverse-mode gradient dF/da into buf.g[:T] (``a``'s layout) from the buffers of ``_forward``."""
+    T = win.T
+    _output_reconstruction_backward(buf.xb, win.x, T, buf.gy)
+    for l in range(len(fw.layers)):
+        _kl_backward_prior(buf.layers[l], win.w[l], T)
+    _state_updates_backward(fw, buf, win)
+    for l in range(len(fw.layers)):
+        _posterior_sample_z_backward(fw.layers[l], buf.layers[l], win.eps, win.w[l], T, buf.g)
+
+
+# ---------------------------------------------------------------- the optimiser
 
 
 @nb.njit(**NJ)
@@ -272,20 +436,18 @@ def _adam(a, g, m, v, step, lr, T, beta1=0.9, beta2=0.999, eps=1e-8):
 
 
 @nb.njit(**NJ)
-def _optimise(W1, W1T, b1, W2, W2T, b2, P1, P1T, p1, P2, P2T, p2, Wo, WoT, bo, tau1, tau2,
-              a, eps, x, T, h10, d10, h20, d20, t0, w1, w2,
-              h1, d1, h2, d2, pr1, pr2, po1, po2, xb, rec, kl, lsp1, lsp2, g, m, v, best, iterations, lr):
+def _optimise(fw, buf, win, iterations, lr):
     """``iterations`` Adam steps on the window's A (moments reset); returns (F before, F after)
     and leaves the buffers holding the final posterior pass. Adam is not monotone: if the last
     iterate is worse than the best one seen, the best A is kept (so F after <= F before)."""
+    a = win.a; T = win.T; m = buf.m; v = buf.v; best = buf.best
     for t in range(T):
         for k in range(a.shape[1]):
             m[t, k] = 0.0; v[t, k] = 0.0
     F0 = 0.0
     Fbest = np.inf
     for it in range(iterations):
-        F = _forward(W1, W1T, b1, W2, W2T, b2, P1, P1T, p1, P2, P2T, p2, Wo, WoT, bo, tau1, tau2,
-                     a, eps, x, T, h10, d10, h20, d20, t0, w1, w2, h1, d1, h2, d2, pr1, pr2, po1, po2, xb, rec, kl, lsp1, lsp2)
+        F = _forward(fw, buf, win)
         if it == 0:
             F0 = F
         if F < Fbest:
@@ -293,49 +455,39 @@ def _optimise(W1, W1T, b1, W2, W2T, b2, P1, P1T, p1, P2, P2T, p2, Wo, WoT, bo, t
             for t in range(T):
                 for k in range(a.shape[1]):
                     best[t, k] = a[t, k]
-        _backward(W1, W1T, b1, W2, W2T, b2, P1, P1T, p1, P2, P2T, p2, Wo, WoT, bo, tau1, tau2,
-                  a, eps, x, T, h10, d10, h20, d20, t0, w1, w2, h1, d1, h2, d2, pr1, pr2, po1, po2, xb, rec, kl, lsp1, lsp2, g)
-        _adam(a, g, m, v, it + 1, lr, T)
-    F1 = _forward(W1, W1T, b1, W2, W2T, b2, P1, P1T, p1, P2, P2T, p2, Wo, WoT, bo, tau1, tau2,
-                  a, eps, x, T, h10, d10, h20, d20, t0, w1, w2, h1, d1, h2, d2, pr1, pr2, po1, po2, xb, rec, kl, lsp1, lsp2)
+        _backward(fw, buf, win)
+        _adam(a, buf.g, m, v, it + 1, lr, T)
+    F1 = _forward(fw, buf, win)
     if iterations == 0:
         F0 = F1
     elif F1 > Fbest:
         for t in range(T):
             for k in range(a.shape[1]):
                 a[t, k] = best[t, k]
-        F1 = _forward(W1, W1T, b1, W2, W2T, b2, P1, P1T, p1, P2, P2T, p2, Wo, WoT, bo, tau1, tau2,
-                      a, eps, x, T, h10, d10, h20, d20, t0, w1, w2, h1, d1, h2, d2, pr1, pr2, po1, po2, xb, rec, kl, lsp1, lsp2)
+        F1 = _forward(fw, buf, win)
     return F0, F1
+
+
+# ---------------------------------------------------------------- the Python face
 
 
 class FastWindow:
     """The fast path for one model: loss, gradient and ER optimisation over a window."""
 
     def __init__(self, model, T_max: int = 100):
-        self.fw = FastWeights.from_model(model)
-        self.buf = Buffers(self.fw, T_max)
+        self.fw = Weights.from_model(model)
+        self.buf = Buffers.allocate(self.fw, T_max)
         self.T_max = T_max
-        n_a = 2 * (self.fw.Z1 + self.fw.Z2)
-        self.g = np.zeros((T_max, n_a)); self.m = np.zeros((T_max, n_a)); self.v = np.zeros((T_max, n_a))
-        self.best = np.zeros((T_max, n_a))
-
-    def _common(self, a, eps, x, state0, t0, w):
-        T = len(x)
-        h10, d10, h20, d20 = (np.ascontiguousarray(s, dtype=np.float64) for s in state0)
-        return (a, eps, x, T, h10, d10, h20, d20, bool(t0), float(w[0]), float(w[1]))
 
     def loss(self, a, eps, x, state0, t0, w) -> float:
-        return _forward(*self.fw.args(), *self._common(a, eps, x, state0, t0, w), *self.buf.args())
+        return _forward(self.fw, self.buf, make_window(a, eps, x, state0, t0, w))
 
     def loss_and_grad(self, a, eps, x, state0, t0, w):
-        c = self._common(a, eps, x, state0, t0, w)
-        F = _forward(*self.fw.args(), *c, *self.buf.args())
-        g = np.zeros_like(a)
-        _backward(*self.fw.args(), *c, *self.buf.args(), g)
-        return F, g
+        win = make_window(a, eps, x, state0, t0, w)
+        F = _forward(self.fw, self.buf, win)
+        _backward(self.fw, self.buf, win)
+        return F, self.buf.g[:win.T].copy()
 
     def optimise(self, a, eps, x, state0, t0, w, iterations: int, lr: float):
         """In place on ``a``; returns (F before, F after); buffers hold the final pass."""
-        c = self._common(a, eps, x, state0, t0, w)
-        return _optimise(*self.fw.args(), *c, *self.buf.args(), self.g, self.m, self.v, self.best, int(iterations), float(lr))
+        return _optimise(self.fw, self.buf, make_window(a, eps, x, state0, t0, w), int(iterations), float(lr))

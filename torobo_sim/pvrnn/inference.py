@@ -91,9 +91,9 @@ class ErrorRegression:
         self.model = copy.deepcopy(model).double().eval()
         for p in self.model.parameters():
             p.requires_grad_(False)
-        from torobo_sim.pvrnn.fast import FastWeights, FastWindow
+        from torobo_sim.pvrnn.fast import FastWindow, Weights
 
-        self.fw = FastWeights.from_model(self.model)
+        self.fw = Weights.from_model(self.model)
         self.fast = FastWindow(self.model, window) if backend == "fast" else None
         c = self.model.config
         self.Z1, self.Z2 = c.z_sizes
@@ -113,32 +113,34 @@ class ErrorRegression:
 
     # -------------------------------------------------------------- pieces
 
-    def _prior_params(self, d1, d2):
-        fw = self.fw
-        r1 = fw.P1 @ d1 + fw.p1; r2 = fw.P2 @ d2 + fw.p2
-        return (np.tanh(r1[:self.Z1]), np.exp(r1[self.Z1:]), np.tanh(r2[:self.Z2]), np.exp(r2[self.Z2:]))
+    def _prior_params(self, d):
+        """model.prior of each layer from its previous d (a list per layer) -> [(mu_p, sigma_p), ...]."""
+        out = []
+        for lw, dl in zip(self.fw.layers, d):
+            Z = lw.p.shape[0] // 2
+            r = lw.P @ dl + lw.p
+            out.append((np.tanh(r[:Z]), np.exp(r[Z:])))
+        return out
 
     def _new_a(self) -> np.ndarray:
         """A of the newest step from its prior (unit Gaussian at the true t = 0)."""
         if self.T == 0 and self.t0:
             return np.zeros(self.a.shape[1])
-        m1, s1, m2, s2 = self._prior_params(self.last_state[1], self.last_state[3])
         at = lambda m: np.arctanh(np.clip(m, -A_MU_CLIP, A_MU_CLIP))  # noqa: E731
-        return np.concatenate([at(m1), np.log(s1), at(m2), np.log(s2)])
+        prior = self._prior_params([self.last_state[1], self.last_state[3]])
+        return np.concatenate([v for m, s in prior for v in (at(m), np.log(s))])
 
     def prior_rollout(self, state, n: int) -> np.ndarray:
         """Run the prior past the window with z = mu_p for ``n`` steps -> outputs (n, 4)."""
         fw = self.fw
-        h1, d1, h2, d2 = (s.copy() for s in state)
+        h, d = [state[0].copy(), state[2].copy()], [state[1].copy(), state[3].copy()]
         out = np.zeros((n, fw.O))
         for k in range(n):
-            m1, _, m2, _ = self._prior_params(d1, d2)
-            u1 = fw.W1 @ np.concatenate([d1, m1, d2]) + fw.b1
-            u2 = fw.W2 @ np.concatenate([d2, m2, d1]) + fw.b2
-            h1 = (1 - 1 / fw.tau1) * h1 + u1 / fw.tau1
-            h2 = (1 - 1 / fw.tau2) * h2 + u2 / fw.tau2
-            d1, d2 = np.tanh(h1), np.tanh(h2)
-            out[k] = np.tanh(fw.Wo @ d1 + fw.bo)
+            prior = self._prior_params(d)
+            u = [lw.W @ np.concatenate([d[l], prior[l][0], d[1 - l]]) + lw.b for l, lw in enumerate(fw.layers)]
+            h = [(1 - 1 / lw.tau) * h[l] + u[l] / lw.tau for l, lw in enumerate(fw.layers)]
+            d = [np.tanh(hl) for hl in h]
+            out[k] = np.tanh(fw.Wo @ d[0] + fw.bo)
         return out
 
     def _optimise(self, w):
@@ -148,8 +150,8 @@ class ErrorRegression:
         if self.fast is not None:
             F0, F1 = self.fast.optimise(a, eps, x, self.state0, self.t0, ww, self.iterations, self.lr)
             b = self.fast.buf
-            return (F0, F1, b.xb[:T].copy(), b.rec[:T].copy(), b.kl[:T].copy(),
-                    b.h1[:T], b.d1[:T], b.h2[:T], b.d2[:T])
+            (h1, d1), (h2, d2) = ((lb.h[:T], lb.d[:T]) for lb in b.layers)
+            return F0, F1, b.xb[:T].copy(), b.rec[:T].copy(), b.kl[:T].copy(), h1, d1, h2, d2
         at = torch.tensor(a, requires_grad=True)
         et, xt = torch.as_tensor(eps), torch.as_tensor(x)
         opt = torch.optim.Adam([at], lr=self.lr)
@@ -176,11 +178,12 @@ class ErrorRegression:
 
     def _states_numpy(self, a, eps, T):
         """h and d of both layers over the window (reference backend) via the fast forward."""
-        from torobo_sim.pvrnn.fast import Buffers, _forward
+        from torobo_sim.pvrnn.fast import Buffers, _forward, make_window
 
-        b = Buffers(self.fw, T)
-        _forward(*self.fw.args(), a, eps, self.x[:T], T, *self.state0, bool(self.t0), 0.0, 0.0, *b.args())
-        return b.h1, b.d1, b.h2, b.d2
+        b = Buffers.allocate(self.fw, T)
+        _forward(self.fw, b, make_window(a, eps, self.x[:T], self.state0, self.t0, (0.0, 0.0)))
+        (h1, d1), (h2, d2) = ((lb.h, lb.d) for lb in b.layers)
+        return h1, d1, h2, d2
 
     # -------------------------------------------------------------- the step
 
