@@ -33,9 +33,25 @@ def test_exactly_16_hinge_dof_with_named_groups(model):
     assert len(joints.TORSO_JOINTS) == 2 and len(joints.HEAD_JOINTS) == 2
     assert len(joints.LEFT_ARM_JOINTS) == len(joints.RIGHT_ARM_JOINTS) == 6
     assert set(joints.OBSERVED_JOINTS) <= set(names)
-    assert set(joints.HOLD_POSTURE) == set(names) - set(joints.OBSERVED_JOINTS)
     for locked in ("torso/joint_1", "head/joint_3", "left_arm/joint_5", "right_arm/joint_5"):
         assert locked not in names
+
+
+@pytest.mark.parametrize("xml", [ROBOT_XML, SCENE_XML])
+def test_hold_posture_is_the_mjcf_keyframe(xml):
+    """The posture is defined once, as the keyframe in torobo.xml (also through the scene's
+    include): the code holds exactly it, observed joints at their working-range centre."""
+    m = rm.load_model(xml)
+    key = m.key(rm.HOLD_KEY)
+    assert key.qpos.shape == (m.nq,)
+    np.testing.assert_array_equal(rm.hold_posture(m), key.qpos)
+    np.testing.assert_array_equal(key.qpos[rm.joint_qpos_index(m, joints.OBSERVED_JOINTS)],
+                                  joints.denormalise(np.zeros(4)))
+    lo, hi = m.jnt_range[:, 0], m.jnt_range[:, 1]
+    assert np.all((lo < key.qpos) & (key.qpos < hi))  # inside every joint's limits (abduction off its 0)
+    x = np.array([0.5, -0.2, 0.1, 0.9])
+    q = rm.hold_posture(m, x)
+    np.testing.assert_allclose(joints.normalise(q[rm.joint_qpos_index(m, joints.OBSERVED_JOINTS)]), x)
 
 
 def test_figures_from_the_facts_sheet(model):

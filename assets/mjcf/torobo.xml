@@ -11,6 +11,7 @@
   geoms collide with the floor only, never with each other).
   Human grasp points: sites left_hand_site / right_hand_site on the forearm just above
   the wrist (arm link_5).
+  Keyframe "hold": the posture the robot holds (torobo_sim.robot.model.hold_posture).
 -->
 <mujoco model="torobo">
   <compiler angle="radian" autolimits="true"/>
@@ -226,4 +227,13 @@
     <motor class="torobo" name="right_arm/joint_6" joint="right_arm/joint_6" ctrlrange="-30 30"/>
     <motor class="torobo" name="right_arm/joint_7" joint="right_arm/joint_7" ctrlrange="-30 30"/>
   </actuator>
+
+  <!-- The hold posture, qpos in joint order (torso 2, 3; head 1, 2; left arm 1, 2, 3, 4, 6, 7;
+       right arm the same): the observed joints (arm joints 1 and 4) at the centre of their
+       working range (robot/joints.py WORKING_RANGE), shoulder abduction (arm joint 2) slightly
+       off its upper limit of 0, the head tilted 0.3 rad. No ctrl: the actuators are torque
+       motors; the impedance controller holds the posture. -->
+  <keyframe>
+    <key name="hold" qpos="0 0  0 0.3  0.6 -0.15 0 0.9 0 0  0.6 -0.15 0 0.9 0 0"/>
+  </keyframe>
 </mujoco>

@@ -23,14 +23,6 @@ WORKING_RANGE = np.array([
 _CENTRE = WORKING_RANGE.mean(axis=1)
 _HALF = 0.5 * (WORKING_RANGE[:, 1] - WORKING_RANGE[:, 0])
 
-# Posture (rad) held by the 12 unobserved joints; the observed ones rest at their centre.
-# Shoulder abduction sits slightly off its upper limit of 0, as the facts sheet advises.
-HOLD_POSTURE = {
-    "torso/joint_2": 0.0, "torso/joint_3": 0.0, "head/joint_1": 0.0, "head/joint_2": 0.3,
-    "left_arm/joint_2": -0.15, "left_arm/joint_3": 0.0, "left_arm/joint_6": 0.0, "left_arm/joint_7": 0.0,
-    "right_arm/joint_2": -0.15, "right_arm/joint_3": 0.0, "right_arm/joint_6": 0.0, "right_arm/joint_7": 0.0,
-}
-
 
 def normalise(q: np.ndarray) -> np.ndarray:
     """Joint angles (rad, ..., 4) to normalised units: x = (q - centre) / half_range."""

@@ -1,5 +1,5 @@
-"""The MuJoCo model of the robot: loading, index maps, the hold posture, and two read-outs
-for logging and replay (link poses, geom table).
+"""The MuJoCo model of the robot: loading, index maps, the hold posture (the MJCF keyframe
+``hold``), and two read-outs for logging and replay (link poses, geom table).
 
 The human's grasp points are named here (``HAND_SITES``), once.
 """
@@ -12,11 +12,12 @@ import mujoco
 import numpy as np
 
 from torobo_sim.paths import SCENE_XML
-from torobo_sim.robot.joints import ALL_JOINTS, HOLD_POSTURE, OBSERVED_JOINTS, denormalise
+from torobo_sim.robot.joints import ALL_JOINTS, OBSERVED_JOINTS, denormalise
 
 # Grasp points of the scripted human: on each forearm (arm link_5), 4 cm above the wrist.
 HAND_SITES = ("left_hand_site", "right_hand_site")
 HAND_BODIES = ("left_arm/link_5", "right_arm/link_5")
+HOLD_KEY = "hold"  # the keyframe in torobo.xml that holds the posture
 
 PHYSICS_DT = 0.002          # s, 500 Hz
 SUBSTEPS = 50               # physics steps per network step
@@ -54,11 +55,10 @@ def observed_dof_index(model: mujoco.MjModel) -> np.ndarray:
 
 
 def hold_posture(model: mujoco.MjModel, x_observed=np.zeros(4)) -> np.ndarray:
-    """Full qpos (nq,): HOLD_POSTURE for the 12 unobserved joints, the observed joints at
-    ``denormalise(x_observed)`` (default: the working-range centre)."""
-    q = np.zeros(model.nq)
-    for name, value in HOLD_POSTURE.items():
-        q[model.jnt_qposadr[model.joint(name).id]] = value
+    """Full qpos (nq,): the MJCF keyframe ``hold`` for the 12 unobserved joints, the observed
+    joints at ``denormalise(x_observed)`` (default: the working-range centre, where the
+    keyframe has them)."""
+    q = model.key(HOLD_KEY).qpos.copy()
     q[joint_qpos_index(model, OBSERVED_JOINTS)] = denormalise(np.asarray(x_observed, dtype=float))
     return q
 
