@@ -1,8 +1,11 @@
 """Output files that are never half-written and never overwritten by accident.
 
 Every command checks its outputs with ``check_output_path`` before doing any work, and
-writes each file through ``atomic_write`` (a temp file in the same folder, renamed into
-place when complete).
+writes each file through ``atomic_write`` (or ``atomic_path`` for a writer that takes a file
+name): a temp file in the same folder, fsynced, renamed into place when complete, and the
+folder fsynced, so that after a crash the path holds either the old file or the whole new one.
+A file written in place as it streams (the MCAP log's ``.partial``) finishes with the same
+primitives: ``sync_file`` and ``commit``.
 """
 
 from __future__ import annotations
@@ -41,21 +44,55 @@ def check_writable_folder(folder: str | os.PathLike) -> Path:
     return folder
 
 
-@contextlib.contextmanager
-def atomic_write(path: str | os.PathLike):
-    """Yield a binary file object on a temp file beside ``path``; when the block ends
-    without an exception it replaces ``path``, otherwise it is removed."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+def sync_file(f) -> None:
+    """Flush a file object and fsync it: its bytes are on the disk, not only in the page cache."""
+    f.flush()
+    os.fsync(f.fileno())
+
+
+def sync_folder(folder: str | os.PathLike) -> None:
+    """fsync a folder, so that a name just created or replaced in it survives a crash."""
+    fd = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
     try:
-        with os.fdopen(fd, "wb") as f:
-            yield f
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def commit(tmp: str | os.PathLike, path: str | os.PathLike) -> None:
+    """Move the finished, fsynced file ``tmp`` onto ``path`` (same folder) in one step
+    (os.replace), then fsync the folder so that the new name is on the disk too."""
+    os.replace(tmp, path)
+    sync_folder(Path(path).parent)
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike, suffix: str = ".tmp"):
+    """Yield the path of a new empty temp file beside ``path``, for a writer that takes a file
+    name. When the block ends without an exception the temp file is fsynced, given normal
+    permissions and committed onto ``path``; otherwise it is removed."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        with open(tmp, "rb+") as f:  # the writer may have closed it already: fsync by name
+            os.fsync(f.fileno())
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the file normal permissions
-        os.replace(tmp, path)
+        commit(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+@contextlib.contextmanager
+def atomic_write(path: str | os.PathLike):
+    """Yield a binary file object on a temp file beside ``path``; when the block ends
+    without an exception the file replaces ``path`` durably (``atomic_path``), otherwise it
+    is removed."""
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        yield f
 
 
 def _umask() -> int:

@@ -17,11 +17,13 @@ def configure(p):
 def run(args):
     import json
 
+    from torobo_sim.fileio import atomic_write
+
     results = {}
     for name in SUITES if args.which == "all" else (args.which,):
         print(f"== bench {name} ==")
         results[name] = importlib.import_module(f"torobo_sim.bench.{name}").run(quick=args.quick)
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(results, f, indent=2)
+        with atomic_write(args.json) as f:
+            f.write(json.dumps(results, indent=2).encode())
     return 0

@@ -1,10 +1,10 @@
 """Writing one run's MCAP log: protobuf schemas embedded, written to ``PATH.partial`` and
-renamed into place when finished, so an existing log is never half-overwritten."""
+renamed into place when finished (fsynced, then the folder fsynced: ``fileio.sync_file`` and
+``fileio.commit``), so an existing log is never half-overwritten."""
 
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +12,7 @@ from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from mcap_protobuf.writer import Writer
 
-from torobo_sim.fileio import check_output_path
+from torobo_sim.fileio import check_output_path, commit, sync_file
 from torobo_sim.logs import schema
 
 
@@ -66,12 +66,13 @@ class RunLogWriter:
         self._writer.add_metadata(name, {k: _as_text(v) for k, v in data.items()})
 
     def close(self) -> Path:
-        """Finish the MCAP and move it to its final path."""
+        """Finish the MCAP, fsync it and move it to its final path."""
         if self._file.closed:
             return self.path
         self._writer.finish()
+        sync_file(self._file)
         self._file.close()
-        os.replace(self._partial, self.path)
+        commit(self._partial, self.path)
         return self.path
 
     def discard(self) -> None:

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from torobo_sim.fileio import atomic_write
 from torobo_sim.motion.primitives import NAMES, PERIOD, primitive_at
 from torobo_sim.paths import MODELS_DIR, ROOT
 from torobo_sim.robot.joints import OBSERVED_JOINTS
@@ -35,7 +36,8 @@ def plot_primitives(out: Path) -> None:
     fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=8)
     fig.suptitle("Primitives A-D (one 2 s cycle = 20 network steps; dashed = right arm, identical to the left in A, C and D)", fontsize=10)
     fig.tight_layout(rect=(0, 0.08, 1, 1))
-    fig.savefig(out, dpi=100)
+    with atomic_write(out) as f:
+        fig.savefig(f, dpi=100, format="png")
     plt.close(fig)
 
 
@@ -61,7 +63,8 @@ def plot_kinesthetic(npz: Path, out: Path, steps: int = 400) -> None:
     axes[0].set_title(f"kinesthetic recording, seed {meta['seed']} (first {steps} of {meta['steps']} steps; "
                       "vertical lines: the human changes primitive)", fontsize=10)
     fig.tight_layout()
-    fig.savefig(out, dpi=80)
+    with atomic_write(out) as f:
+        fig.savefig(f, dpi=80, format="png")
     plt.close(fig)
 
 

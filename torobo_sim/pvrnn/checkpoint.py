@@ -8,34 +8,24 @@ Every problem loading a checkpoint is a one-line UserError naming the file.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import torch
 
 from torobo_sim.errors import UserError
+from torobo_sim.fileio import atomic_write
 from torobo_sim.pvrnn.model import PVRNN, PVRNNConfig
 
 FORMAT = "torobo_sim.pvrnn/1"
 
 
 def atomic_write_bytes(path: Path, write) -> None:
-    """Call ``write(file_object)`` on a temp file in ``path``'s folder, then os.replace it."""
+    """Call ``write(file_object)`` on a temp file in ``path``'s folder (created if missing),
+    then move it into place (``fileio.atomic_write``: fsynced, os.replace, folder fsynced)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file the usual mode
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_write(path) as f:
+        write(f)
 
 
 def atomic_torch_save(obj, path: Path) -> None:

@@ -4,8 +4,6 @@ predicted joint angles. Reads the MCAP log only."""
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +12,7 @@ import rerun.blueprint as rrb
 
 from torobo_sim.analysis.samples import high_w
 from torobo_sim.errors import UserError
-from torobo_sim.fileio import check_output_path
+from torobo_sim.fileio import atomic_path, check_output_path
 from torobo_sim.logs.reader import read_run, read_transforms
 from torobo_sim.replay.geometry import body_archetypes, logged_geoms
 
@@ -136,10 +134,8 @@ def replay(path, out, force: bool = False, connect: str | None = None, spawn: bo
         raise UserError(f"{path}: no such log file")
     read_run(path, states=False)  # fail on a bad log before anything is created
     rec = rr.RecordingStream(APP_ID, recording_id=f"{path.stem}")
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".rrd", dir=out.parent)
-    os.close(fd)
-    try:
-        sinks = [rr.FileSink(tmp)]
+    with atomic_path(out, suffix=".rrd") as tmp:
+        sinks = [rr.FileSink(str(tmp))]
         if spawn:
             rec.spawn(connect=False)
             sinks.append(rr.GrpcSink())
@@ -149,10 +145,5 @@ def replay(path, out, force: bool = False, connect: str | None = None, spawn: bo
         info = log_run(rec, path)
         rec.flush()
         rec.disconnect()
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, out)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     info["out"] = str(out)
     return info
