@@ -10,7 +10,7 @@ from torobo_sim import paths
 from torobo_sim.fileio import sha256_file
 from torobo_sim.analysis.regression import PLANTED, RUN_SPEC, TOLERANCES, compare
 from torobo_sim.cli import main
-from torobo_sim.commands.baseline import measure, metrics_of, planted_overrides, run_log
+from torobo_sim.runner.baseline import measure, metrics_of, planted_overrides, run_log
 
 BASELINE = paths.ANALYSIS_DIR / "baseline.json"
 MODEL = paths.MODELS_DIR / RUN_SPEC["model"]

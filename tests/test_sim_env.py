@@ -5,7 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from torobo_sim.commands.record_kinesthetic import record
+from torobo_sim.runner.kinesthetic import record
 from torobo_sim.env.protocol import load_protocol
 from torobo_sim.env.sim import Simulation, SimulationDiverged, make_env
 from torobo_sim.errors import UserError

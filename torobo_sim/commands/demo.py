@@ -24,9 +24,9 @@ def run(args):
     from torobo_sim.analysis.episode import format_regime_table, regime_summary
     from torobo_sim.analysis.figures import timeseries_figure
     from torobo_sim.analysis.inputs import load_run
-    from torobo_sim.commands._progress import step_progress
     from torobo_sim.fileio import check_output_path
     from torobo_sim.runner.closed_loop import run_episode
+    from torobo_sim.runner.progress import step_progress
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

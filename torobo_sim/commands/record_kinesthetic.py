@@ -1,19 +1,7 @@
 """``torobo-sim record-kinesthetic --seed S --steps N --out FILE``: one Task 3 training
-recording by kinesthetic teaching.
-
-The robot runs gravity (and bias) compensation only on the observed joints (Kp = Kd = 0;
-the other joints hold their posture) while the less-constrained scripted human (seed S)
-moves both arms. Written as .npz: ``x`` (T, 4) float32 normalised observed angles after
-each network step, ``q`` (T, 4) rad, ``x_intended`` (T, 4) the human's intention,
-``labels`` (T,) the primitive the human was performing, ``seed``, ``steps``, and ``meta``
-(a JSON string).
-"""
+recording by kinesthetic teaching (``torobo_sim.runner.kinesthetic``), written as .npz."""
 
 from __future__ import annotations
-
-# A firmer grip than the task default (400 N/m, 60 N): the passive arm must follow the
-# human closely for the recording to resemble the intended movement.
-DEFAULT_HUMAN = {"stiffness": 2000.0, "damping": 100.0, "max_force": 100.0}
 
 
 def configure(p):
@@ -23,52 +11,16 @@ def configure(p):
     p.add_argument("--force", action="store_true", help="overwrite an existing file")
 
 
-def record(seed: int, steps: int, human: dict | None = None):
-    """Run the recording; returns the dict of arrays and meta written by the command."""
-    import numpy as np
-
-    from torobo_sim import __version__
-    from torobo_sim.env.protocol import LESS_CONSTRAINED, make_protocol
-    from torobo_sim.env.sim import Simulation
-    from torobo_sim.errors import UserError
-    from torobo_sim.robot.joints import OBSERVED_JOINTS, normalise
-
-    if steps <= 0:
-        raise UserError(f"--steps {steps}: must be a positive integer")
-    hp = dict(DEFAULT_HUMAN, **(human or {}), seed=int(seed))
-    protocol = make_protocol("kinesthetic", ["interaction"] * steps, [LESS_CONSTRAINED] * steps, hp,
-                             description="kinesthetic teaching, less-constrained human")
-    sim = Simulation(protocol, human_seed=seed, kinesthetic=True)
-    obs = sim.reset()
-    q = np.zeros((steps, 4))
-    force = np.zeros((steps, 2))
-    for t in range(steps):
-        obs = sim.step(obs.q)
-        q[t] = obs.q
-        force[t] = obs.human_force
-    meta = {"kind": "kinesthetic", "seed": int(seed), "steps": int(steps), "human": hp,
-            "observed_joints": list(OBSERVED_JOINTS), "network_hz": sim.network_hz,
-            "physics_hz": sim.physics_hz, "controller": "gravity/bias compensation only on observed joints",
-            "version": __version__, "mean_human_force_N": float(force.mean())}
-    return {"x": normalise(q).astype(np.float32), "q": q, "x_intended": sim.task.plan.astype(np.float32),
-            "labels": np.asarray(sim.task.labels, dtype="U1"), "human_force": force.astype(np.float32),
-            "seed": np.int64(seed), "steps": np.int64(steps)}, meta
-
-
 def run(args):
-    import json
-
-    import numpy as np
-
-    from torobo_sim.fileio import atomic_write, check_output_path
     from torobo_sim.errors import UserError
+    from torobo_sim.fileio import check_output_path
+    from torobo_sim.runner.kinesthetic import record, save
 
     if args.steps <= 0:
         raise UserError(f"--steps {args.steps}: must be a positive integer")
     out = check_output_path(args.out, args.force)
     arrays, meta = record(args.seed, args.steps)
-    with atomic_write(out) as f:
-        np.savez(f, meta=np.array(json.dumps(meta)), **arrays)
+    save(out, arrays, meta)
     x = arrays["x"]
     print(f"wrote {out}: {args.steps} steps, seed {args.seed}, x range [{x.min():.2f}, {x.max():.2f}], "
           f"mean human force {meta['mean_human_force_N']:.1f} N")

@@ -38,7 +38,7 @@ def parse_overrides(items):
 
 
 def run(args):
-    from torobo_sim.commands._progress import step_progress
+    from torobo_sim.runner.progress import step_progress
     from torobo_sim.runner.closed_loop import run_episode
 
     with step_progress(f"{args.task} {args.policy}") as progress:

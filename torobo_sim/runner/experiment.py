@@ -40,7 +40,7 @@ def plan_runs(task, models_glob: str | None, policies, out_dir, force: bool = Fa
 def _run_job(task, model, policy, out, seed, steps, force, overrides, position):
     import torch
 
-    from torobo_sim.commands._progress import step_progress
+    from torobo_sim.runner.progress import step_progress
     from torobo_sim.runner.closed_loop import run_episode
 
     torch.set_num_threads(1)

@@ -1,5 +1,6 @@
 """A tqdm bar for ``run_episode``'s ``progress(done, total)`` callback, created on the first
-completed step so that a run refused for bad input prints no empty bar."""
+completed step so that a run refused for bad input prints no empty bar (used by the
+experiment runner and by the commands)."""
 
 from __future__ import annotations
 
