@@ -80,3 +80,18 @@ def test_run_log_is_fsynced_on_close(tmp_path, events):
     w.close()
     assert events == DURABLE
     assert out.is_file() and not out.with_name("run.mcap.partial").exists()
+
+
+def test_existing_output_names_the_file_and_the_cli_names_the_flag(tmp_path, capsys):
+    from torobo_sim.cli import main
+    from torobo_sim.errors import OutputExists
+
+    out = tmp_path / "x.png"
+    out.write_bytes(b"keep")
+    with pytest.raises(OutputExists) as e:
+        fileio.check_output_path(out)
+    assert str(out) in str(e.value) and "--" not in str(e.value)
+    assert fileio.check_output_path(out, force=True) == out
+    assert main(["render", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.strip().endswith("x.png: output file exists (use --force to overwrite)") and out.read_bytes() == b"keep"

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from torobo_sim.cli import main
-from torobo_sim.errors import UserError
+from torobo_sim.errors import OutputExists, UserError
 from torobo_sim.pvrnn import model as M
 from torobo_sim.pvrnn.checkpoint import load_model, save_checkpoint
 
@@ -154,7 +154,7 @@ def test_train_command_resumes_and_writes_card(tmp_path):
     try:
         c1 = train("pfsm", 5, out, epochs=2, progress=False)
         assert c1["epochs"] == 2 and state.is_file() and out.is_file()
-        with pytest.raises(UserError, match="--force"):
+        with pytest.raises(OutputExists, match="exists"):
             train("pfsm", 5, out, epochs=3, resume=True, progress=False)
         c2 = train("pfsm", 5, out, epochs=3, resume=True, force=True, progress=False)
         card = json.loads(out.with_suffix(".json").read_text())

@@ -11,7 +11,7 @@ import argparse
 import importlib
 import sys
 
-from torobo_sim.errors import UserError
+from torobo_sim.errors import OutputExists, UserError
 
 COMMANDS = {
     "render": ("render", "render the robot headless to a PNG"),
@@ -56,7 +56,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(module.run(args) or 0)
     except UserError as e:
-        print(f"torobo-sim {args.command}: error: {e}", file=sys.stderr)
+        hint = " (use --force to overwrite)" if isinstance(e, OutputExists) else ""
+        print(f"torobo-sim {args.command}: error: {e}{hint}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"torobo-sim {args.command}: interrupted", file=sys.stderr)

@@ -17,7 +17,7 @@ import os
 import tempfile
 from pathlib import Path
 
-from torobo_sim.errors import UserError
+from torobo_sim.errors import OutputExists, UserError
 
 
 def check_output_path(path: str | os.PathLike, force: bool = False) -> Path:
@@ -27,7 +27,7 @@ def check_output_path(path: str | os.PathLike, force: bool = False) -> Path:
     if path.is_dir():
         raise UserError(f"{path}: is a folder, expected a file path")
     if path.exists() and not force:
-        raise UserError(f"{path}: output file exists (use --force to overwrite)")
+        raise OutputExists(f"{path}: output file exists")
     check_writable_folder(path.parent)
     return path
 

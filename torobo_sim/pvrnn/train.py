@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from torobo_sim.errors import UserError
+from torobo_sim.errors import OutputExists, UserError
 from torobo_sim.paths import MODELS_DIR, ROOT
 from torobo_sim.pvrnn.model import PVRNN, PVRNNConfig, State, free_energy, init_weights, reconstruction_error
 
@@ -78,7 +78,7 @@ def load_data(kind: str, data_dir: Path | None = None):
         for i, a in enumerate(seqs):
             x[i, : len(a)], mask[i, : len(a)] = a, 1.0
         return x, mask, {"data": "task3", "files": [f.name for f in files], "lengths": [len(a) for a in seqs]}
-    raise UserError(f"unknown --data {kind!r}: expected pfsm or task3")
+    raise UserError(f"unknown data {kind!r}: expected pfsm or task3")
 
 
 # ---------------------------------------------------------------- the trainer
@@ -187,11 +187,11 @@ def train(data: str, seed: int, out, epochs: int | None = None, schedule: str = 
     torch.set_num_threads(1)
     out = Path(out)
     if schedule not in SCHEDULES:
-        raise UserError(f"unknown --schedule {schedule!r}: expected one of {', '.join(SCHEDULES)}")
+        raise UserError(f"unknown schedule {schedule!r}: expected one of {', '.join(SCHEDULES)}")
     if out.suffix != ".pt":
-        raise UserError(f"--out {out}: must end in .pt")
+        raise UserError(f"{out}: a checkpoint path must end in .pt")
     if out.exists() and not force:
-        raise UserError(f"{out}: exists; pass --force to overwrite")
+        raise OutputExists(f"{out}: output file exists")
     init_model = None
     if init is not None:  # warm start from a shipped checkpoint (checked before any work)
         from torobo_sim.pvrnn.checkpoint import load_model
@@ -199,7 +199,7 @@ def train(data: str, seed: int, out, epochs: int | None = None, schedule: str = 
         init_model, _ = load_model(init)
     chunk_len, default_epochs = SCHEDULES[schedule]
     if epochs is not None and int(epochs) <= 0:
-        raise UserError(f"--epochs {epochs}: must be a positive integer")
+        raise UserError(f"epochs {epochs}: must be a positive integer")
     epochs = int(epochs or default_epochs)
     x, mask, info = load_data(data, data_dir)
     dh = data_hash(x, mask)

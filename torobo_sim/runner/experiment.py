@@ -23,10 +23,10 @@ def plan_runs(task, models_glob: str | None, policies, out_dir, force: bool = Fa
     pattern = models_glob or str(paths.MODELS_DIR / f"{protocol.data}_seed*.pt")
     models = sorted(glob.glob(pattern))
     if not models:
-        raise UserError(f"--models {pattern!r}: matches no checkpoint")
+        raise UserError(f"model pattern {pattern!r}: matches no checkpoint")
     for p in policies:
         if p not in POLICIES:
-            raise UserError(f"--policies: unknown policy {p!r}: expected some of {', '.join(POLICIES)}")
+            raise UserError(f"unknown policy {p!r}: expected some of {', '.join(POLICIES)}")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     jobs = []
