@@ -30,7 +30,7 @@ def plan_runs(task, models_glob: str | None, policies, out_dir, force: bool = Fa
     pattern = models_glob or str(paths.MODELS_DIR / f"{protocol.data}_seed*.pt")
     models = sorted(glob.glob(pattern))
     if not models:
-        raise UserError(f"models {pattern!r}: matches no checkpoint")
+        raise UserError(f"model pattern {pattern!r}: matches no checkpoint")
     if not policies:
         raise UserError("policies: none given")
     for p in policies:
@@ -82,7 +82,7 @@ def run_parallel(jobs: list[dict], workers: int | None = None, desc: str = "runs
 def _run_job(task, model, policy, out, seed, steps, force, overrides, position):
     import torch
 
-    from torobo_sim.commands._progress import step_progress
+    from torobo_sim.runner.progress import step_progress
     from torobo_sim.runner.closed_loop import run_episode
 
     torch.set_num_threads(1)
