@@ -4,7 +4,7 @@ protocol. One environment step = one network step (10 Hz) = 50 physics steps (50
 ``make_env(protocol, ...)`` returns a ``dm_control.rl.control.Environment``:
 
 - action: the 4 target angles (rad) of ``OBSERVED_JOINTS``, clipped to the joint limits;
-  the other 12 joints hold ``HOLD_POSTURE``;
+  the other 12 joints hold the MJCF's ``hold`` keyframe;
 - observations: ``q_obs`` (4, rad), ``excess_torque`` (scalar, N*m, see
   ``torobo_sim.robot.controller``), ``human_force_vec`` (2, 3, N, world: each wrist's human force, mean
   over the step's physics steps), ``human_force`` (2, N: its per-wrist norm), ``hand_pos``
