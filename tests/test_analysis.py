@@ -303,4 +303,5 @@ def test_confound_analyses_on_a_synthetic_experiment(tmp_path):
     m = np.array(c["triggered"]["to_low"]["excess_torque"]["mean"], float)
     assert np.nanmean(m[25:40]) < np.nanmean(m[5:18])
     assert sum(c["dwell"]["high"]) + sum(c["dwell"]["low"]) == 2 * 900
-    assert set(c["adaptive_high_vs_fixed_high"]["bins"]) == set(confounds.onset_bin_labels())
+    assert set(c["adaptive_high_vs_fixed_high"]["bins"]) <= set(confounds.onset_bin_labels())
+    assert list(c["by_onset"]["cells"]) == [b for b in confounds.onset_bin_labels() if b in c["by_onset"]["cells"]]

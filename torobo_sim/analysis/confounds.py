@@ -18,7 +18,7 @@ from torobo_sim.analysis.inputs import finite_or_none
 
 ONSET_BINS = (0, 20, 50, 100, 200, 10_000)  # steps since the human took hold: [lo, hi)
 TRIGGER_WINDOW = (-20, 40)                   # steps around a switch
-TRIGGER_FIELDS = ("excess_torque", "recon_error_avg", "human_force", "human_share")
+TRIGGER_FIELDS = ("excess_torque", "recon_error_avg", "regulator_input", "human_force", "human_share")
 PRIMITIVES = ("A", "B", "C", "D")
 
 
@@ -66,7 +66,7 @@ def dwell_distribution(runs) -> dict:
             "bounce_fraction": bounces / to_low if to_low else None}
 
 
-def _contrast(runs, cell_of) -> dict:
+def _contrast(runs, cell_of, order=None) -> dict:
     """Per cell: across-model high/low means of excess torque over the summary samples in
     that cell, the paired high - low difference and the low-w share of the cell's steps."""
     per_model = {}
@@ -85,7 +85,8 @@ def _contrast(runs, cell_of) -> dict:
         per_model[model] = {c: {k: float(np.nanmean(v)) if np.any(np.isfinite(v)) else np.nan for k, v in a.items()}
                             for c, a in acc.items()}
     models = sorted(per_model)
-    cells = sorted({c for v in per_model.values() for c in v}, key=str)
+    present = {c for v in per_model.values() for c in v}
+    cells = [c for c in order if c in present] if order else sorted(present, key=str)
     out = {"models": models, "cells": {}}
     for c in cells:
         hi = [per_model[m].get(c, {}).get("high", np.nan) for m in models]
@@ -112,7 +113,7 @@ def _onset_cell(r, s):
 
 def contrast_by_onset(runs) -> dict:
     """The excess-torque regime contrast within each bin of time since interaction onset."""
-    return _contrast(runs, _onset_cell)
+    return _contrast(runs, _onset_cell, onset_bin_labels())
 
 
 def switch_triggered(runs, kind: str) -> dict:
@@ -173,6 +174,8 @@ def adaptive_high_vs_fixed_high(adaptive, fixed_high) -> dict:
     for b in labels:
         x = [a[m][b] for m in models]
         y = [f[m][b] for m in models]
+        if not np.any(np.isfinite(x)) and not np.any(np.isfinite(y)):
+            continue  # no step of the task lies this long after an onset
         out["bins"][b] = {"adaptive_high": stats.mean_ci(x), "fixed_high": stats.mean_ci(y),
                           "diff_adaptive_minus_fixed": stats.paired_difference(x, y)}
     return out

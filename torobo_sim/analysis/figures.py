@@ -93,14 +93,14 @@ def _dots_and_lines(ax, positions, per_model: list[list]) -> None:
         ax.plot(np.asarray(positions) + jitter[k], row, color="0.25", lw=0.8, marker="o", ms=3.5, zorder=3)
 
 
-def _bar(ax, x, summary: dict, colour: str) -> None:
+def _bar(ax, x, summary: dict, colour: str, width: float = 0.6) -> None:
     m = summary["mean"]
     if m is None:
         return
     yerr = None
     if summary.get("ci_low") is not None:
         yerr = [[m - summary["ci_low"]], [summary["ci_high"] - m]]
-    ax.bar(x, m, color=colour, alpha=0.75, width=0.6, yerr=yerr, capsize=5, ecolor="k", zorder=2)
+    ax.bar(x, m, color=colour, alpha=0.75, width=width, yerr=yerr, capsize=5, ecolor="k", zorder=2)
 
 
 def regime_bars_figure(task: str, policy: str, effects: dict, path: Path) -> Path:
@@ -212,8 +212,8 @@ def split_contrast_figure(task: str, by_primitive: dict, by_onset: dict, path: P
         cells = list(split["cells"])
         for i, c in enumerate(cells):
             e = split["cells"][c]
-            _bar(ax, i - 0.2, e["high"], HIGH_COLOUR)
-            _bar(ax, i + 0.2, e["low"], LOW_COLOUR)
+            _bar(ax, i - 0.2, e["high"], HIGH_COLOUR, width=0.38)
+            _bar(ax, i + 0.2, e["low"], LOW_COLOUR, width=0.38)
             share = e["low_share"]["mean"]
             ax.text(i, 0, f"low {100 * share:.0f}%" if share is not None else "", ha="center", va="bottom", fontsize=7)
         ax.set_xticks(range(len(cells)), [f"{c}\nΔ {fmt_ci(split['cells'][c]['diff_high_minus_low'], 2)}"
@@ -229,9 +229,10 @@ def triggered_figure(task: str, triggered: dict, path: Path) -> Path:
     and human share around H->L and L->H switches."""
     from torobo_sim.analysis.confounds import TRIGGER_FIELDS
 
-    names = {"excess_torque": "excess torque (N·m)", "recon_error_avg": "E_r", "human_force": "human force (N)",
+    names = {"excess_torque": "excess torque (N·m)", "recon_error_avg": "E_r (re-fitted)",
+             "regulator_input": "E_r the regulator read", "human_force": "human force (N)",
              "human_share": "human share of gap"}
-    fig = Figure(figsize=(14, 5.5))
+    fig = Figure(figsize=(17, 5.5))
     axes = fig.subplots(2, len(TRIGGER_FIELDS), sharex=True)
     for row, (kind, label, colour) in enumerate((("to_low", "H→L", LOW_COLOUR), ("to_high", "L→H", HIGH_COLOUR))):
         d = triggered[kind]
@@ -259,7 +260,7 @@ def adaptive_vs_fixed_figure(task: str, comp: dict, path: Path) -> Path:
     for k, (key, colour, label) in enumerate((("adaptive_high", POLICY_COLOURS["adaptive"], "adaptive, high-w steps"),
                                                ("fixed_high", HIGH_COLOUR, "fixed-high"))):
         for i, b in enumerate(bins):
-            _bar(ax, i + (k - 0.5) * 0.4, comp["bins"][b][key], colour)
+            _bar(ax, i + (k - 0.5) * 0.4, comp["bins"][b][key], colour, width=0.38)
         ax.bar([], [], color=colour, label=label)
     ax.set_xticks(range(len(bins)), [f"{b}\nΔ {fmt_ci(comp['bins'][b]['diff_adaptive_minus_fixed'], 2)}"
                                      for b in bins], fontsize=7)

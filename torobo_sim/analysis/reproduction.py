@@ -57,7 +57,8 @@ def calibration_lines(runs) -> list[str]:
             prov = tomllib.loads(run.get("task_file", "")).get("calibration", {})
         except tomllib.TOMLDecodeError:
             prov = {}
-        by = "; ".join(f"{k} (seeds {v.get('seeds')}, stage {v.get('stage', '-')})" for k, v in prov.items()) or "not calibrated"
+        by = "; ".join(f"{k} (seeds {v.get('seeds')}" + (f", stage {v['stage']})" if "stage" in v else ")")
+                       for k, v in prov.items()) or "not calibrated"
         L.append(f"| {task} | {fmt(reg['thr_high'], 3)} | {fmt(reg['thr_low'], 3)} | {fmt(reg['temp'], 3)} | "
                  f"{reg.get('er_signal', 'refit')} | {reg.get('min_dwell', 0)} | {fmt(hum.get('integral_gain', 0.0), 3)} | "
                  f"{fmt(hum.get('max_force'), 3)} | {by} |")
