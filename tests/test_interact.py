@@ -114,7 +114,7 @@ def test_interact_refuses_bad_input(tmp_path, capsys, monkeypatch):
                         (["task9", "--model", str(MODEL), "--out", str(out)], "unknown task"),
                         (["task1", "--model", str(tmp_path / "none.pt"), "--out", str(out)], "none.pt"),
                         (["task3", "--model", str(MODEL), "--out", str(out)], "trained on"),
-                        (["task1", "--model", str(MODEL), "--out", str(out), "--max-force", "-1"], "max-force"),
+                        (["task1", "--model", str(MODEL), "--out", str(out), "--max-force", "-1"], "max_force"),
                         (["task1", "--model", str(MODEL), "--out", str(tmp_path / "no" / "i.mcap")], "does not exist")):
         assert main(["interact", *args]) == 2, args
         err = capsys.readouterr().err.strip()

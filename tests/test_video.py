@@ -101,7 +101,7 @@ def test_render_video_refuses_bad_input(run_log, tmp_path, capsys):
         ([str(bare), "--video", str(tmp_path / "a.mp4")], "neither joint angles nor link poses"),
         ([str(run_log), "--video", str(keep)], "--force"),
         ([str(run_log), "--video", str(tmp_path / "a.avi")], ".mp4"),
-        ([str(run_log), "--video", str(tmp_path / "a.mp4"), "--fps", "0"], "--fps"),
+        ([str(run_log), "--video", str(tmp_path / "a.mp4"), "--fps", "0"], "fps 0"),
         ([str(run_log), "--video", str(tmp_path / "a.mp4"), "--camera", "nope"], "nope"),
         ([str(run_log), "--video", str(tmp_path / "a.mp4"), "--width", "321"], "even"),
         ([str(run_log), "--video", str(tmp_path / "no" / "a.mp4")], "does not exist"),

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from torobo_sim.errors import UserError
+from torobo_sim.errors import OutputExists, UserError
 from torobo_sim.fileio import check_writable_folder
 
 
@@ -23,5 +23,5 @@ def prepare_out_dir(out: Path, names, force: bool) -> Path:
     if not force:
         for n in names:
             if (out / n).exists():
-                raise UserError(f"{out / n}: output exists (use --force to overwrite)")
+                raise OutputExists(f"{out / n}: output exists")
     return out

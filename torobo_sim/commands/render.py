@@ -70,7 +70,7 @@ def run(args):
 
 
 def _video(args):
-    from torobo_sim.commands._progress import step_progress
+    from torobo_sim.runner.progress import step_progress
     from torobo_sim.video.episode import render_video
 
     with step_progress("frames", unit_scale=False) as progress:

@@ -41,7 +41,7 @@ def parse_overrides(items):
 
 def run(args):
     from torobo_sim.commands._live import live_sinks
-    from torobo_sim.commands._progress import step_progress
+    from torobo_sim.runner.progress import step_progress
     from torobo_sim.runner.closed_loop import run_episode
 
     live = live_sinks(args)

@@ -54,7 +54,7 @@ class FoxgloveSink:
         import foxglove
 
         if not 0 <= int(port) <= 65535:
-            raise UserError(f"--foxglove-port {port}: expected 0..65535")
+            raise UserError(f"Foxglove port {port}: expected 0..65535")
         self.requested_port, self.wait, self.announce = int(port), wait, announce
         self._subscribed = threading.Event()
         self._resend = threading.Event()
@@ -70,7 +70,7 @@ class FoxgloveSink:
             self.server = foxglove.start_server(name="torobo_sim", host=HOST, port=self.requested_port,
                                                 context=self._context, server_listener=_listener(self._on_subscribe))
         except Exception as e:  # noqa: BLE001 - port taken, no permission: one line
-            raise UserError(f"--foxglove-port {self.requested_port}: cannot serve on {HOST}: {e}") from None
+            raise UserError(f"Foxglove port {self.requested_port}: cannot serve on {HOST}: {e}") from None
         for topic, cls in LOG_CHANNELS.items():
             self._channel(topic, cls)
 

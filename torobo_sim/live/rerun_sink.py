@@ -85,8 +85,8 @@ class RerunSink:
         if mode not in MODES:
             raise UserError(f"rerun live mode {mode!r}: expected one of {', '.join(MODES)}")
         if mode == "spawn" and not has_display():
-            raise UserError("--live spawns a rerun viewer, which needs a display (none: DISPLAY is not set); "
-                            "use --connect ADDR, --web or --foxglove")
+            raise UserError("spawning a rerun viewer needs a display (DISPLAY is not set); stream to a running "
+                            "viewer, a web viewer or Foxglove instead")
         if mode == "file" and path is None:
             raise UserError("rerun live mode 'file' needs a path")
         self.mode, self.address, self.path, self.web_port = mode, address, path, int(web_port)

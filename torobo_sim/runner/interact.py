@@ -69,7 +69,7 @@ class PerturbationHuman:
         from torobo_sim.robot import model as rm
 
         if not (math.isfinite(max_force) and max_force > 0):
-            raise UserError(f"--max-force {max_force}: must be a positive number of newtons")
+            raise UserError(f"max_force {max_force}: must be a positive number of newtons")
         self._mj = mujoco
         self.model, self.data, self.max_force = model, data, float(max_force)
         self.second_hand, self.on_physics_step = second_hand, on_physics_step
@@ -324,9 +324,9 @@ def run_interactive(task, model_path, out_path, policy: str = "adaptive", seed: 
     from torobo_sim.runner.step import infer, step_record
 
     if max_force is not None and not (math.isfinite(max_force) and max_force > 0):
-        raise UserError(f"--max-force {max_force:g}: must be a positive number of newtons")
+        raise UserError(f"max_force {max_force:g}: must be a positive number of newtons")
     if steps is not None and int(steps) <= 0:
-        raise UserError(f"--steps {steps}: must be positive")
+        raise UserError(f"steps {steps}: must be positive")
     ep = build_episode(task, model_path, policy=policy, seed=seed,
                        steps=DEFAULT_MAX_STEPS if steps is None else steps, out_path=out_path, force=force)
     own_viewer = viewer is None

@@ -13,14 +13,13 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from torobo_sim.errors import UserError
-from torobo_sim.fileio import check_output_path
+from torobo_sim.fileio import atomic_path, check_output_path
 
 MAX_FPS = 120
 QUALITIES = ("fast", "full")  # fast: no shadows, no anti-aliasing; full: scene.xml's own settings
@@ -257,11 +256,11 @@ class OverlayPainter:
 
 def check_video_args(out, fps, width, height, force) -> Path:
     if Path(out).suffix.lower() != ".mp4":
-        raise UserError(f"--video {out}: expected an .mp4 file name")
+        raise UserError(f"{out}: expected an .mp4 file name for the video")
     if not (isinstance(fps, (int, float)) and 1 <= fps <= MAX_FPS):
-        raise UserError(f"--fps {fps}: must be 1..{MAX_FPS}")
+        raise UserError(f"fps {fps}: must be 1..{MAX_FPS}")
     if not (16 <= width <= 4096 and 16 <= height <= 4096) or width % 2 or height % 2:
-        raise UserError(f"--width {width} --height {height}: each must be an even number 16..4096 (H.264)")
+        raise UserError(f"video size {width}x{height}: width and height must each be an even number 16..4096 (H.264)")
     return check_output_path(out, force)
 
 
@@ -273,7 +272,7 @@ def render_video(log, out, fps: float | None = None, camera: str = "arms", width
     Mesa's llvmpipe about 0.05 s a 960x720 frame, against 0.4 s), 'full' as scene.xml sets."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     if quality not in QUALITIES:
-        raise UserError(f"--quality {quality!r}: expected one of {', '.join(QUALITIES)}")
+        raise UserError(f"quality {quality!r}: expected one of {', '.join(QUALITIES)}")
     episode = load_episode(log)
     fps = episode.network_hz if fps is None else fps
     out = check_video_args(out, fps, width, height, force)
@@ -286,7 +285,7 @@ def render_video(log, out, fps: float | None = None, camera: str = "arms", width
     model = rm.load_model()
     cameras = [model.camera(i).name for i in range(model.ncam)]
     if camera not in cameras:
-        raise UserError(f"--camera {camera!r}: no such camera in the scene (expected one of {', '.join(cameras)})")
+        raise UserError(f"camera {camera!r}: no such camera in the scene (expected one of {', '.join(cameras)})")
     model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
     model.vis.global_.offheight = max(model.vis.global_.offheight, height)
     if quality == "fast":
@@ -296,10 +295,8 @@ def render_video(log, out, fps: float | None = None, camera: str = "arms", width
     renderer = offscreen_renderer(model, height, width)
     painter = OverlayPainter(episode, width, height)
     rows = frame_steps(len(episode.steps), fps, episode.network_hz)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".mp4", dir=out.parent)
-    os.close(fd)
-    try:
-        with renderer, av.open(tmp, mode="w", format="mp4") as container:
+    with atomic_path(out, suffix=".mp4") as tmp, renderer:  # fsynced and renamed when complete, else removed
+        with av.open(str(tmp), mode="w", format="mp4") as container:
             stream = container.add_stream("libx264", rate=_rate(fps))
             stream.width, stream.height, stream.pix_fmt = width, height, "yuv420p"
             stream.options = {"crf": "20", "preset": "medium"}
@@ -320,11 +317,6 @@ def render_video(log, out, fps: float | None = None, camera: str = "arms", width
                     progress(k + 1, len(rows))
             for packet in stream.encode():
                 container.mux(packet)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, out)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return {"frames": len(rows), "fps": fps, "steps": len(episode.steps), "out": str(out),
             "source": "joint angles" if episode.joints is not None else "link poses (/tf)"}
 
