@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from torobo_sim.policies import regime_threshold
+
 # Tasks whose summaries use interaction periods only (they have free-generation segments).
 STRUCTURED_TASKS = ("task1", "task2")
 # Steps dropped after each meta-prior transition (the first steps under the new w).
@@ -18,7 +20,7 @@ def high_w(w: np.ndarray, w_high: float, w_low: float | None = None) -> np.ndarr
     w = np.asarray(w, dtype=float)
     if w_low is None:
         return np.isclose(w, float(w_high), rtol=1e-9, atol=0.0)
-    return w >= np.sqrt(float(w_high) * float(w_low))
+    return w >= regime_threshold(w_high, w_low)
 
 
 def transition_steps(regime: np.ndarray) -> np.ndarray:

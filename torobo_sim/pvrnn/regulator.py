@@ -32,6 +32,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from torobo_sim.errors import UserError
+from torobo_sim import policies
 from torobo_sim.policies import POLICIES
 
 ER_SIGNALS = ("refit", "online")
@@ -107,8 +108,8 @@ def graded_meta_prior(e_r: float, p: RegulationParams) -> float:
 
 
 def regime_threshold(p: RegulationParams) -> float:
-    """The w that separates the high-w from the low-w regime: sqrt(w_H * w_L)."""
-    return math.sqrt(p.w_high * p.w_low)
+    """The w that separates the high-w from the low-w regime (``policies.regime_threshold``)."""
+    return policies.regime_threshold(p.w_high, p.w_low)
 
 
 def online_window_error(newest_errors) -> float:
