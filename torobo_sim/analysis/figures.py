@@ -62,7 +62,11 @@ def timeseries_figure(run, path: Path, joints: bool = False) -> Path:
     axes[0].step(t, s["w"], where="post", color="k", lw=1)
     axes[0].set_yscale("log")
     axes[0].set_ylabel("meta-prior w")
-    axes[1].plot(t, s["recon_error_avg"], color="C4", lw=1, label="E_r")
+    online = reg.get("er_signal") == "online" and "regulator_input" in s
+    axes[1].plot(t, s["recon_error_avg"], color="C4", lw=0.8 if online else 1, alpha=0.5 if online else 1,
+                 label="E_r (re-fitted window)" if online else "E_r")
+    if online:  # the thresholds apply to what the regulator read
+        axes[1].plot(t, s["regulator_input"], color="k", lw=1, label="E_r the regulator read (online)")
     for key, ls in (("thr_low", ":"), ("thr_high", "--")):
         if key in reg:
             axes[1].axhline(float(reg[key]), color="0.3", ls=ls, lw=0.8, label=f"{key} = {reg[key]}")
