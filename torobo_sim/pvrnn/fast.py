@@ -108,6 +108,7 @@ class Buffers(NamedTuple):
     m: np.ndarray     # (T_max, n_a) Adam's moments
     v: np.ndarray
     best: np.ndarray  # (T_max, n_a) the best A seen
+    rec0: np.ndarray  # (T_max,) rec of the first pass (the initial A), for E_r before ER
 
     @classmethod
     def allocate(cls, fw: Weights, T_max: int) -> "Buffers":
@@ -119,7 +120,7 @@ class Buffers(NamedTuple):
                                        f(T_max, Z), f(T_max, Z), f(T_max, 2 * Z)))
         n_a = sum(lw.p.shape[0] for lw in fw.layers)
         return cls(tuple(layers), f(T_max, fw.O), f(T_max), f(T_max, len(layers)), f(T_max, fw.O),
-                   f(T_max, n_a), f(T_max, n_a), f(T_max, n_a), f(T_max, n_a))
+                   f(T_max, n_a), f(T_max, n_a), f(T_max, n_a), f(T_max, n_a), f(T_max))
 
 
 class Window(NamedTuple):
@@ -437,8 +438,9 @@ def _adam(a, g, m, v, step, lr, T, beta1=0.9, beta2=0.999, eps=1e-8):
 
 @nb.njit(**NJ)
 def _optimise(fw, buf, win, iterations, lr):
-    """``iterations`` Adam steps on the window's A (moments reset); returns (F before, F after)
-    and leaves the buffers holding the final posterior pass. Adam is not monotone: if the last
+    """``iterations`` Adam steps on the window's A (moments reset); returns (F before, F after),
+    leaves the first pass's reconstruction errors in ``buf.rec0`` (E_r before ER is their
+    window mean) and the buffers holding the final posterior pass. Adam is not monotone: if the last
     iterate is worse than the best one seen, the best A is kept (so F after <= F before)."""
     a = win.a; T = win.T; m = buf.m; v = buf.v; best = buf.best
     for t in range(T):
@@ -450,6 +452,8 @@ def _optimise(fw, buf, win, iterations, lr):
         F = _forward(fw, buf, win)
         if it == 0:
             F0 = F
+            for t in range(T):
+                buf.rec0[t] = buf.rec[t]
         if F < Fbest:
             Fbest = F
             for t in range(T):
@@ -460,6 +464,8 @@ def _optimise(fw, buf, win, iterations, lr):
     F1 = _forward(fw, buf, win)
     if iterations == 0:
         F0 = F1
+        for t in range(T):
+            buf.rec0[t] = buf.rec[t]
     elif F1 > Fbest:
         for t in range(T):
             for k in range(a.shape[1]):
@@ -489,5 +495,6 @@ class FastWindow:
         return F, self.buf.g[:win.T].copy()
 
     def optimise(self, a, eps, x, state0, t0, w, iterations: int, lr: float):
-        """In place on ``a``; returns (F before, F after); buffers hold the final pass."""
+        """In place on ``a``; returns (F before, F after); buffers hold the final pass and, in
+        ``rec0``, the first pass's reconstruction errors."""
         return _optimise(self.fw, self.buf, make_window(a, eps, x, state0, t0, w), int(iterations), float(lr))

@@ -145,11 +145,9 @@ class ErrorRegression:
         return out
 
     def _window_error(self, w) -> float:
-        """E_r of the window's current A (the new step's A from its prior), before ER."""
+        """E_r of the window's current A (the new step's A from its prior), before ER
+        (reference backend; the fast path returns it from its first pass)."""
         T, a, eps, x = self.T, self.a[:self.T], self.eps[:self.T], self.x[:self.T]
-        if self.fast is not None:
-            self.fast.loss(a, eps, x, self.state0, self.t0, (w, w))
-            return float(self.fast.buf.rec[:T].mean())
         with torch.no_grad():
             _, out = reference_window(self.model, torch.as_tensor(a), torch.as_tensor(eps), torch.as_tensor(x),
                                       self.state0, self.t0, (w, w))
@@ -213,8 +211,10 @@ class ErrorRegression:
         self.eps[i] = self.rng.standard_normal(self.Z1 + self.Z2) if self.sample else 0.0
         self.x[i] = x_t
         self.T += 1
-        e_r_pre = self._window_error(float(w))
+        e_r_pre = self._window_error(float(w)) if self.fast is None else None
         F0, F1, xb, rec, kl, h1, d1, h2, d2 = self._optimise(float(w))
+        if e_r_pre is None:  # the fast path keeps its first pass's errors
+            e_r_pre = float(self.fast.buf.rec0[:self.T].mean())
         T = self.T
         self.first_state = (h1[0].copy(), d1[0].copy(), h2[0].copy(), d2[0].copy())
         self.last_state = (h1[T - 1].copy(), d1[T - 1].copy(), h2[T - 1].copy(), d2[T - 1].copy())
