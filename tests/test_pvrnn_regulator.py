@@ -7,7 +7,7 @@ from torobo_sim.errors import UserError
 from torobo_sim.pvrnn.regulator import (MetaPriorRegulator, RegulationParams, p_high_to_low, p_low_to_high,
                                         sigmoid)
 
-# Fixtures: the study's published parameter sets (docs/method.md), not the calibrated ones.
+# Fixtures: the study's published parameter sets (docs/calibration.md, task-file comments), not the calibrated ones.
 TASK12 = RegulationParams(w_high=1.0, w_low=0.01, thr_low=0.0005, thr_high=0.040, temp=0.005)
 TASK3 = RegulationParams(w_high=1.0, w_low=0.001, thr_low=0.005, thr_high=0.040, temp=0.001)
 

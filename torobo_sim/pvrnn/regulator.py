@@ -1,4 +1,4 @@
-"""Meta-prior regulation (docs/method.md, "Meta-prior regulation"): two-threshold
+"""Meta-prior regulation (README, "Meta-prior regulation"): two-threshold
 hysteresis with a temperature.
 
 After ER at step t, E_r(t) (the window-mean reconstruction error, ERResult.recon_error_avg)

@@ -3,7 +3,7 @@ outcome is seen (docs/calibration.md). Two parts:
 
 **The human** (``--part human``). The person's arm impedance (K, D), the force limit F_max,
 the reaction delay and the effort's relaxation time are fixed by their documented reasons
-(``HUMAN_FIXED``; docs/robot.md). The effort gain K_I is the smallest value of ``HUMAN_GRID``
+(``HUMAN_FIXED``; docs/calibration.md). The effort gain K_I is the smallest value of ``HUMAN_GRID``
 for which, in fixed-high runs (the robot never accommodates) of every model on the
 calibration seeds, the human imposes on average at least ``SHARE_TARGET`` of the gap between
 the robot's target and its intent during interaction. It reads the logged human share and
