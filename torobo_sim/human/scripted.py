@@ -43,7 +43,7 @@ from torobo_sim.errors import UserError
 from torobo_sim.robot import model as rm
 
 # The human's parameters and their defaults (task files set them in [human]; see docs/calibration.md
-# "The scripted human" for the reason of each value).
+# "The human" for the reason of each value).
 DEFAULTS = {
     "stiffness": 400.0,        # K, N/m: arm impedance of a person holding a forearm
     "damping": 40.0,           # D, N*s/m
