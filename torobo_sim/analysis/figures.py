@@ -274,3 +274,29 @@ def adaptive_vs_fixed_figure(task: str, comp: dict, path: Path) -> Path:
     ax.legend(fontsize=8)
     fig.tight_layout()
     return save_figure(fig, path)
+
+
+def er_distribution_figure(name: str, high: dict, low: dict, regulation: dict | None, path: Path) -> Path:
+    """Histograms of a calibration's E_r samples (``runner.calibration.er_samples``: fixed-high
+    at onset and in free generation, fixed-low in interaction; log scale) with the thresholds."""
+    fig = Figure(figsize=(7, 3.6))
+    ax = fig.add_subplot()
+    pooled = np.concatenate([v for v in (*high.values(), *low.values()) if v.size])
+    bins = np.geomspace(max(pooled.min(), 1e-6), pooled.max(), 60)
+    for data, label, color in ((high["onset"], "fixed-high, interaction onset", "tab:green"),
+                               (high["free"], "fixed-high, free generation", "tab:gray"),
+                               (low["interaction"], "fixed-low, interaction", "tab:orange")):
+        if data.size:
+            ax.hist(data, bins=bins, histtype="step", lw=1.5, weights=np.full(data.size, 1.0 / data.size),
+                    label=f"{label} (n = {data.size})", color=color)
+    if regulation:
+        for key, style in (("thr_high", "-"), ("thr_low", "--")):
+            ax.axvline(regulation[key], color="k", ls=style, lw=1, label=f"{key} = {regulation[key]:.3g}")
+    ax.set_xscale("log")
+    ax.set_xlabel("E_r (window-mean reconstruction error, norm. units²)")
+    ax.set_ylabel("share of samples per bin")
+    signal = (regulation or {}).get("er_signal", "refit")
+    ax.set_title(f"{name}: E_r of the preliminary runs ({signal} E_r)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return save_figure(fig, path)

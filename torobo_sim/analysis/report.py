@@ -116,9 +116,6 @@ def rules_text() -> list[str]:
     ]
 
 
-DWELL_MIN, BOUNCE_MAX = 10, 0.10  # the regime criteria the calibration accepts sets by
-
-
 def dwell_table(per_run: list[dict], policy: str = ADAPTIVE) -> list[str]:
     """Every run of ``policy``: switches, median dwell per regime, bounce-back fraction, and
     whether it meets the criteria (median dwell >= 10 in each regime, bounce-backs <= 10%)."""
@@ -130,8 +127,8 @@ def dwell_table(per_run: list[dict], policy: str = ADAPTIVE) -> list[str]:
         d = r["dwell"]
         bf = d["bounce_fraction"]
         meets = (d["median_dwell_high"] is not None and d["median_dwell_low"] is not None
-                 and d["median_dwell_high"] >= DWELL_MIN and d["median_dwell_low"] >= DWELL_MIN
-                 and (bf is None or bf <= BOUNCE_MAX))
+                 and d["median_dwell_high"] >= samples.DWELL_MIN and d["median_dwell_low"] >= samples.DWELL_MIN
+                 and (bf is None or bf <= samples.BOUNCE_MAX))
         lines.append(f"| {r['task']} | {r['model']} | {r['seed']} | {d['n_transitions']} | {fmt(d['median_dwell_high'])} | "
                      f"{fmt(d['median_dwell_low'])} | {d['n_bounce_backs']}/{d['n_high_to_low']}"
                      f"{'' if bf is None else f' ({100 * bf:.1f}%)'} | {fmt(r['human_share_interaction'], 3)} | "

@@ -54,6 +54,11 @@ def summary_mask(task: str, phase: np.ndarray, regime: np.ndarray, settle: int =
 
 # A bounce-back: an H->L transition within this many steps after an L->H transition.
 BOUNCE_STEPS = 2
+# The regime criteria (the calibration accepts a set by them; the reports check each run):
+# a median dwell of at least DWELL_MIN steps in each regime, bounce-backs under BOUNCE_MAX of
+# the H->L transitions (at most, in the reports).
+DWELL_MIN = 10
+BOUNCE_MAX = 0.10
 
 
 def regime_dwells(high: np.ndarray) -> dict:

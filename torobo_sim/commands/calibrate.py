@@ -16,25 +16,17 @@ def configure(p):
 
 
 def run(args):
-    import glob
-
-    from torobo_sim import paths
+    from torobo_sim.commands.run import parse_seeds
+    from torobo_sim.env.protocol import load_protocol
     from torobo_sim.errors import UserError
     from torobo_sim.runner import calibration as cal
     from torobo_sim.runner.closed_loop import resolve_task
+    from torobo_sim.runner.experiment import find_models
 
     task_file = resolve_task(args.task)
-    from torobo_sim.env.protocol import load_protocol
-
     protocol = load_protocol(task_file)
-    pattern = args.models or str(paths.MODELS_DIR / f"{protocol.data}_seed*.pt")
-    models = sorted(glob.glob(pattern))
-    if not models:
-        raise UserError(f"--models {pattern!r}: matches no checkpoint")
-    try:
-        seeds = [int(s) for s in args.seeds.split(",")] if args.seeds else list(cal.CAL_SEEDS)
-    except ValueError:
-        raise UserError(f"--seeds {args.seeds!r}: expected comma-separated integers") from None
+    models = find_models(protocol, args.models)
+    seeds = parse_seeds(args.seeds, cal.CAL_SEEDS)
     if args.steps is not None and args.steps <= 0:
         raise UserError(f"--steps {args.steps}: must be positive")
     also = [resolve_task(t) for t in args.also.split(",") if t.strip()]

@@ -19,16 +19,11 @@ def run(args):
 
     from torobo_sim.analysis.episode import regime_summary
     from torobo_sim.analysis.inputs import load_run
-    from torobo_sim.commands.run import parse_overrides
+    from torobo_sim.commands.run import parse_overrides, parse_seeds
     from torobo_sim.runner.experiment import run_experiment
 
-    from torobo_sim.errors import UserError
-
     policies = [p.strip() for p in args.policies.split(",") if p.strip()]
-    try:
-        seeds = [int(s) for s in args.seeds.split(",")] if args.seeds else [args.seed]
-    except ValueError:
-        raise UserError(f"--seeds {args.seeds!r}: expected comma-separated integers") from None
+    seeds = parse_seeds(args.seeds, [args.seed])
     results = run_experiment(args.task, args.models, policies, args.out, seeds=seeds, steps=args.steps,
                              jobs=args.jobs, force=args.force, overrides=parse_overrides(args.set))
     print()

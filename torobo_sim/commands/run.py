@@ -22,6 +22,18 @@ def configure(p):
     add_live_arguments(p)
 
 
+def parse_seeds(text: str | None, default) -> list[int]:
+    """``--seeds 0,1,2`` as a list of integers (``default`` when not given)."""
+    from torobo_sim.errors import UserError
+
+    if not text:
+        return list(default)
+    try:
+        return [int(s) for s in text.split(",")]
+    except ValueError:
+        raise UserError(f"--seeds {text!r}: expected comma-separated integers") from None
+
+
 def parse_overrides(items):
     import tomllib
 

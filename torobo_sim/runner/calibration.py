@@ -37,13 +37,13 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from torobo_sim import __version__, paths
+from torobo_sim.analysis import samples
 from torobo_sim.analysis.samples import dwell_statistics, high_w
 from torobo_sim.errors import UserError
 from torobo_sim.fileio import write_text
@@ -58,8 +58,7 @@ CANDIDATES = ((0.5, 0.25), (0.7, 0.25), (0.5, 0.1))
 STAGES = (("refit", 0), ("online", 0), ("refit", 10), ("online", 10))  # (er_signal, min_dwell)
 STAGE_CANDIDATES = {0: CANDIDATES, 1: CANDIDATES, 2: CANDIDATES[:1], 3: CANDIDATES[:1]}
 P_UP = 0.9
-DWELL_MIN = 10
-BOUNCE_MAX = 0.10
+DWELL_MIN, BOUNCE_MAX = samples.DWELL_MIN, samples.BOUNCE_MAX
 MIN_SWITCHES = 2
 DEFAULT_STEPS = {"task1": 1200, "task2": 1200}  # 4 blocks (every primitive once); task3: whole
 
@@ -248,37 +247,28 @@ class Calibration:
 # ----------------------------------------------------------------------- task-file writing
 
 
-# A table: its header line and the non-blank lines after it up to a blank line or the next header.
-TABLE = r"^\[{}\][^\n]*\n(?:(?!\[)(?![ \t]*\n)[^\n]*\n)*"
+def set_tables(text: str, sections: dict) -> str:
+    """TOML ``text`` with each table ``header`` (dotted for a sub-table) holding exactly
+    ``values``; an existing table is updated in place (its comments and position kept), a
+    missing one added (tomlkit: the document's own formatting is preserved)."""
+    import tomlkit
 
-
-def toml_value(v) -> str:
-    """A TOML literal for a number, bool, string or list of them."""
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, float)):
-        return repr(v)
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(toml_value(x) for x in v) + "]"
-    raise TypeError(f"no TOML literal for {v!r}")
-
-
-def replace_section(text: str, header: str, values: dict, comment: str = "") -> str:
-    """``text`` with the table ``[header]`` set to ``values`` (keys kept in their order,
-    comments inside the old table dropped; the table ends at a blank line); a missing table
-    is added before the first ``[[block]]``."""
-    body = (comment + "\n" if comment else "") + f"[{header}]\n" + "".join(
-        f"{k} = {toml_value(v)}\n" for k, v in values.items())
-    pat = re.compile(TABLE.format(re.escape(header)), re.M)
-    m = pat.search(text)
-    if m:
-        tail = text[m.end():]
-        return text[:m.start()] + body + ("\n" if tail and not tail.startswith("\n") else "") + tail
-    at = text.find("[[block]]")
-    at = len(text) if at < 0 else at
-    return text[:at] + body + "\n" + text[at:]
+    doc = tomlkit.parse(text)
+    for header, values in sections.items():
+        *parents, name = header.split(".")
+        node = doc
+        for p in parents:
+            if p not in node:
+                node[p] = tomlkit.table(is_super_table=True)
+            node = node[p]
+        if name not in node:
+            node[name] = tomlkit.table()
+        table = node[name]
+        for k in [k for k in table if k not in values]:
+            del table[k]
+        for k, v in values.items():
+            table[k] = v
+    return tomlkit.dumps(doc)
 
 
 def write_task_file(path: Path, sections: dict) -> None:
@@ -286,9 +276,7 @@ def write_task_file(path: Path, sections: dict) -> None:
     it still loads."""
     from torobo_sim.env.protocol import load_protocol
 
-    text = path.read_text()
-    for header, values in sections.items():
-        text = replace_section(text, header, values)
+    text = set_tables(path.read_text(), sections)
     tmp = path.with_name(path.name + ".check.toml")
     tmp.write_text(text)
     try:
@@ -314,31 +302,9 @@ def _jsonable(x):
 
 
 def er_figure(name: str, high: dict, low: dict, regulation: dict | None) -> Path:
-    """Histograms of the E_r samples (log scale) with the thresholds drawn in."""
-    from matplotlib.figure import Figure
+    """``analysis/calibration/<task>_er.png``: the preliminary runs' E_r with the thresholds."""
+    from torobo_sim.analysis.figures import er_distribution_figure
 
-    from torobo_sim.analysis.figures import save_figure
-
-    fig = Figure(figsize=(7, 3.6))
-    ax = fig.add_subplot()
-    pooled = np.concatenate([v for v in (*high.values(), *low.values()) if v.size])
-    bins = np.geomspace(max(pooled.min(), 1e-6), pooled.max(), 60)
-    for data, label, color in ((high["onset"], "fixed-high, interaction onset", "tab:green"),
-                               (high["free"], "fixed-high, free generation", "tab:gray"),
-                               (low["interaction"], "fixed-low, interaction", "tab:orange")):
-        if data.size:
-            ax.hist(data, bins=bins, histtype="step", lw=1.5, weights=np.full(data.size, 1.0 / data.size),
-                    label=f"{label} (n = {data.size})", color=color)
-    if regulation:
-        for key, style in (("thr_high", "-"), ("thr_low", "--")):
-            ax.axvline(regulation[key], color="k", ls=style, lw=1, label=f"{key} = {regulation[key]:.3g}")
-    ax.set_xscale("log")
-    ax.set_xlabel("E_r (window-mean reconstruction error, norm. units²)")
-    ax.set_ylabel("share of samples per bin")
-    signal = (regulation or {}).get("er_signal", "refit")
-    ax.set_title(f"{name}: E_r of the preliminary runs ({signal} E_r)")
-    ax.legend(fontsize=7)
-    fig.tight_layout()
     out = paths.ANALYSIS_DIR / "calibration" / f"{name}_er.png"
     out.parent.mkdir(parents=True, exist_ok=True)
-    return save_figure(fig, out)
+    return er_distribution_figure(name, high, low, regulation, out)

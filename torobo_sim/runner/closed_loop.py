@@ -35,8 +35,9 @@ from torobo_sim.fileio import check_output_path, sha256_file
 from torobo_sim.logs.schema import LOG_SCHEMA
 from torobo_sim.logs.writer import RunLogWriter
 from torobo_sim.policies import POLICIES
-from torobo_sim.robot.joints import denormalise, normalise
+from torobo_sim.robot.joints import normalise
 from torobo_sim.runner.sensors import JointSensors
+from torobo_sim.runner.step import infer, step_record
 
 # Below this gap (normalised units, Euclidean over the 4 observed joints) between the target
 # and the human's intent, the human's share of it is undefined (NaN).
@@ -209,7 +210,7 @@ def run_loop(ep: Episode, writer: RunLogWriter, stop, progress=None, log_transfo
     from torobo_sim.live.sink import capture  # live hook
 
     sim, er, regulator, sensors = ep.sim, ep.er, ep.regulator, ep.sensors
-    pending = None
+    pending = state = None
     done = switches = 0
     obs = sim.reset()
     for t in range(ep.total + 1):
@@ -225,27 +226,16 @@ def run_loop(ep: Episode, writer: RunLogWriter, stop, progress=None, log_transfo
                 progress(done, ep.total)
         if t == ep.total or stop.stopped:
             break
-        w_t, regime_t = regulator.w, regulator.regime
-        res = er.step(x_t, w_t)
-        regulator.update(res.recon_error_avg, res.recon_error)  # the w of step t + 1
-        switches += int(regulator.regime != regime_t)
-        x_pred = np.asarray(res.prediction[0], dtype=float)
-        q_target = denormalise(x_pred)
+        inf = infer(er, regulator, x_t)
+        switches += int(inf.switched)
         phase, primitive = sim.schedule(t)
-        pending = {
-            "step": t, "time": obs.time, "phase": phase, "primitive": primitive, "w": w_t,
-            "q_obs": q_seen, "q_true": obs.q, "q_target": q_target, "x_obs": x_t, "x_pred": x_pred,
-            "x_recon": res.recon_window[-1], "recon_error": res.recon_error,
-            "recon_error_avg": res.recon_error_avg, "recon_error_avg_pre": res.recon_error_avg_pre,
-            "regulator_input": regulator.signal, "p_switch": regulator.p_switch,
-            "kl_l1": res.kl[0], "kl_l2": res.kl[1], "x_human": sim.intention(t), "hand_pos": obs.hand_pos,
-            "free_energy": res.free_energy_after, "er_iterations": er.iterations,
-        }
-        writer.write_states(t, obs.time, w_t, res.d_l1, res.d_l2)
+        pending = step_record(t, obs, phase, primitive, q_seen, x_t, inf, er.iterations, sim.intention(t))
+        res = inf.res
+        writer.write_states(t, obs.time, inf.w, res.d_l1, res.d_l2)
         if log_transforms:
             writer.write_transforms(t, obs.time, *sim.link_poses())
         state = capture(res, sim) if observers is not None else None  # live hook
-        obs = sim.step(q_target)
+        obs = sim.step(inf.q_target)
     return done, switches
 
 

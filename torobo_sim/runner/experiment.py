@@ -19,6 +19,16 @@ def run_file_name(task: str, model: str, policy: str, seed: int) -> str:
     return f"{task}_{Path(model).stem}_{policy}_s{int(seed)}.mcap"
 
 
+def find_models(protocol, pattern: str | None = None) -> list[str]:
+    """The checkpoints ``pattern`` matches (default: every shipped model of the task's data),
+    sorted; UserError if none."""
+    pattern = pattern or str(paths.MODELS_DIR / f"{protocol.data}_seed*.pt")
+    models = sorted(glob.glob(pattern))
+    if not models:
+        raise UserError(f"model pattern {pattern!r}: matches no checkpoint")
+    return models
+
+
 def plan_runs(task, models_glob: str | None, policies, out_dir, force: bool = False, overrides=None,
               seeds=(0,)):
     """The list of (model, policy, seed, out_path) jobs; every output and override checked
@@ -27,10 +37,7 @@ def plan_runs(task, models_glob: str | None, policies, out_dir, force: bool = Fa
 
     protocol = load_protocol(resolve_task(task))
     split_overrides(protocol, overrides or {})
-    pattern = models_glob or str(paths.MODELS_DIR / f"{protocol.data}_seed*.pt")
-    models = sorted(glob.glob(pattern))
-    if not models:
-        raise UserError(f"model pattern {pattern!r}: matches no checkpoint")
+    models = find_models(protocol, models_glob)
     if not policies:
         raise UserError("policies: none given")
     for p in policies:

@@ -1,5 +1,5 @@
 """One network step of the network side of a loop, as small pieces a loop composes
-(``runner.interact`` uses them; ``runner.closed_loop.run_loop`` does the same inline):
+(``runner.closed_loop.run_loop`` and ``runner.interact`` both compose them):
 
 1. ``infer``: one ER step on X_t under the meta-prior w_t active now, E_r(t) into the
    regulator (which samples w_{t+1}), and the prior's one-step prediction as the next target;
