@@ -58,10 +58,7 @@ def run_summary(run: Run) -> dict:
     out["all"] = pooled
     out["low_w_fraction"] = low_w_fraction_by_phase(s["phase"], high)
     out["dwell"] = samples.dwell_statistics(high)
-    inter = np.asarray(s["phase"]) == "interaction"
-    share = np.asarray(s["human_share"], float)[inter] if "human_share" in s else np.zeros(0)
-    share = share[np.isfinite(share)]
-    out["human_share_interaction"] = finite_or_none(share.mean()) if share.size else None
+    out["human_share_interaction"] = samples.interaction_mean(s, "human_share")
     return out
 
 

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 
 from torobo_sim.analysis import samples
 from torobo_sim.analysis.inputs import Run
@@ -45,14 +44,12 @@ def regression_metrics(run: Run) -> dict:
     tq = samples.regime_means(s["excess_torque"], high, keep)
     rec = samples.regime_means(s["recon_error"], high, keep)
     hi, lo = tq["high"][0], tq["low"][0]
-    inter = samples.regime_means(s["excess_torque"], np.ones(len(high), bool), np.asarray(s["phase"]) == "interaction")
     return {
         "excess_torque_high": hi,
         "excess_torque_low": lo,
         "excess_torque_diff": None if hi is None or lo is None else hi - lo,
-        "excess_torque_interaction": inter["high"][0],
-        "human_force_interaction": samples.regime_means(s["human_force"], np.ones(len(high), bool),
-                                                        np.asarray(s["phase"]) == "interaction")["high"][0],
+        "excess_torque_interaction": samples.interaction_mean(s, "excess_torque"),
+        "human_force_interaction": samples.interaction_mean(s, "human_force"),
         "switches": int(len(samples.transition_steps(high))),
         "recon_error_high": rec["high"][0],
         "recon_error_low": rec["low"][0],

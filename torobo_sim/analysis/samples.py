@@ -107,3 +107,12 @@ def regime_means(values, high: np.ndarray, keep: np.ndarray | None = None) -> di
         x = x[np.isfinite(x)]
         out[regime] = (float(x.mean()) if x.size else None, int(x.size))
     return out
+
+
+def interaction_mean(steps: dict, field: str) -> float | None:
+    """Mean of the finite values of ``steps[field]`` over the interaction steps (None where
+    there is none, or the log lacks the field)."""
+    if field not in steps:
+        return None
+    inter = np.asarray(steps["phase"]) == "interaction"
+    return regime_means(steps[field], np.ones(inter.size, bool), inter)["high"][0]

@@ -201,7 +201,7 @@ class Calibration:
             for log in logs:
                 s = log.steps
                 inter = s["phase"] == "interaction"
-                shares.append(float(np.nanmean(s["human_share"][inter])))
+                shares.append(samples.interaction_mean(s, "human_share"))
                 f = np.linalg.norm(np.asarray(s["human_force_vec"])[inter].reshape(-1, 2, 3), axis=2)
                 forces.append(float(f.max()))
             mean = float(np.mean(shares))
