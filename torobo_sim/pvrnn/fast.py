@@ -31,19 +31,36 @@ from typing import NamedTuple
 
 import numba as nb
 import numpy as np
+from llvmlite import ir as llvm_ir
+from numba import types
+from numba.extending import intrinsic, overload
 
-NJ = dict(cache=True, fastmath=False, nogil=True, boundscheck=False)
-INLINE = dict(cache=True, fastmath=False, inline="always")
+NJ = dict(cache=True, fastmath=False, nogil=True, boundscheck=False, error_model="numpy")
+INLINE = dict(cache=True, fastmath=False, inline="always", error_model="numpy")
 
 
 # ---------------------------------------------------------------- the arrays
+
+PAD = 32  # the matrix-vector loops' output lengths are padded to a multiple of this, so that LLVM's
+# vectorised loop (8 float32 or 4 float64 lanes, 4 interleaved) covers them whole; the padded
+# outputs are zeros (the real ones get the same operations: the same bits)
+
+
+def _padded(M: np.ndarray) -> np.ndarray:
+    """M with zero columns appended up to a multiple of PAD."""
+    n = -(-M.shape[1] // PAD) * PAD
+    out = np.zeros((M.shape[0], n), M.dtype)
+    out[:, :M.shape[1]] = M
+    return out
+
 
 
 class Layer(NamedTuple):
     """One layer's frozen weights in the fast path's layout (float64, contiguous)."""
 
     W: np.ndarray   # (D, D + Z + D_other) drive from [d_{t-1} | z_t | d^other_{t-1}]: w_dd | w_zd | w_top_down (w_bottom_up)
-    WT: np.ndarray  # W transposed
+    WT: np.ndarray  # W transposed, its columns padded with zeros to a multiple of PAD (the kernels' layout)
+    Wp: np.ndarray  # W, its columns padded the same way
     b: np.ndarray   # (D,) b^l_h (w_dd's bias)
     P: np.ndarray   # (2Z, D) prior weights, rows [mu (Z) | log sigma (Z)]: prior_mu ; prior_sigma
     PT: np.ndarray  # P transposed
@@ -62,9 +79,9 @@ class Weights(NamedTuple):
     bo: np.ndarray   # (O,)
 
     @classmethod
-    def from_model(cls, model) -> "Weights":
+    def from_model(cls, model, dtype=np.float64) -> "Weights":
         def n(t):
-            return np.ascontiguousarray(t.detach().cpu().double().numpy())
+            return np.ascontiguousarray(t.detach().cpu().double().numpy().astype(dtype))
         c = model.config
         others = (model.w_top_down, model.w_bottom_up)  # into the bottom from the top, into the top from the bottom
         layers, a0, e0 = [], 0, 0
@@ -72,11 +89,15 @@ class Weights(NamedTuple):
             W = np.concatenate([n(model.w_dd[l].weight), n(model.w_zd[l].weight), n(others[l].weight)], 1)
             P = np.concatenate([n(model.prior_mu[l].weight), n(model.prior_sigma[l].weight)], 0)
             p = np.concatenate([n(model.prior_mu[l].bias), n(model.prior_sigma[l].bias)])
-            layers.append(Layer(W, np.ascontiguousarray(W.T), n(model.w_dd[l].bias), P, np.ascontiguousarray(P.T), p,
-                                float(c.taus[l]), a0, e0))
+            layers.append(Layer(W, _padded(W.T), _padded(W), n(model.w_dd[l].bias), P, np.ascontiguousarray(P.T), p,
+                                dtype(c.taus[l]), a0, e0))
             a0, e0 = a0 + 2 * Z, e0 + Z
         Wo = n(model.w_out.weight)
         return cls(tuple(layers), Wo, np.ascontiguousarray(Wo.T), n(model.w_out.bias))
+
+    @property
+    def dtype(self):
+        return self.bo.dtype.type
 
     @property
     def O(self) -> int:  # noqa: E743 - the output size, as in the kernels
@@ -94,6 +115,8 @@ class LayerBuffers(NamedTuple):
     lsp: np.ndarray  # (T_max, Z) log sigma_p (the pre-activation)
     gz: np.ndarray   # (T_max, Z) dF/dz
     gp: np.ndarray   # (T_max, 2Z) dF/d(prior pre-activations)
+    dT: np.ndarray   # (D, T_max + 1) d transposed, column 0 the state before the window, t + 1 step t
+    prT: np.ndarray  # (2Z, T_max) the prior's pre-activations, transposed
 
 
 class Buffers(NamedTuple):
@@ -103,6 +126,7 @@ class Buffers(NamedTuple):
     xb: np.ndarray    # (T_max, O) X_bar
     rec: np.ndarray   # (T_max,) ||X - X_bar||^2
     kl: np.ndarray    # (T_max, 2) raw KL per layer
+    yT: np.ndarray    # (O, T_max) the output's pre-activation, transposed
     gy: np.ndarray    # (T_max, O) dF/d(output pre-activation)
     g: np.ndarray     # (T_max, n_a) dF/da
     m: np.ndarray     # (T_max, n_a) Adam's moments
@@ -112,14 +136,14 @@ class Buffers(NamedTuple):
 
     @classmethod
     def allocate(cls, fw: Weights, T_max: int) -> "Buffers":
-        f = lambda *s: np.zeros(s)  # noqa: E731
+        f = lambda *s: np.zeros(s, fw.dtype)  # noqa: E731
         layers = []
         for lw in fw.layers:
             D, Z = lw.b.shape[0], lw.p.shape[0] // 2
             layers.append(LayerBuffers(f(T_max, D), f(T_max, D), f(T_max, Z), f(T_max, 2 * Z), f(T_max, 2 * Z),
-                                       f(T_max, Z), f(T_max, Z), f(T_max, 2 * Z)))
+                                       f(T_max, Z), f(T_max, Z), f(T_max, 2 * Z), f(D, T_max + 1), f(2 * Z, T_max)))
         n_a = sum(lw.p.shape[0] for lw in fw.layers)
-        return cls(tuple(layers), f(T_max, fw.O), f(T_max), f(T_max, len(layers)), f(T_max, fw.O),
+        return cls(tuple(layers), f(T_max, fw.O), f(T_max), f(T_max, len(layers)), f(fw.O, T_max), f(T_max, fw.O),
                    f(T_max, n_a), f(T_max, n_a), f(T_max, n_a), f(T_max, n_a), f(T_max))
 
 
@@ -137,21 +161,74 @@ class Window(NamedTuple):
     w: tuple   # meta-prior per layer
 
 
-def make_window(a, eps, x, state0, t0, w) -> Window:
+def make_window(a, eps, x, state0, t0, w, dtype=np.float64) -> Window:
     """``state0`` = (h, d) of each layer in turn, (h1, d1, h2, d2) as in inference.py; ``w`` one
-    meta-prior per layer."""
-    s = [np.ascontiguousarray(v, dtype=np.float64) for v in state0]
-    return Window(a, eps, x, len(x), tuple(s[0::2]), tuple(s[1::2]), bool(t0), tuple(float(v) for v in w))
+    meta-prior per layer; all in ``dtype`` (``a`` is updated in place only if it already is)."""
+    c = lambda v: np.ascontiguousarray(v, dtype=dtype)  # noqa: E731
+    s = [c(v) for v in state0]
+    return Window(c(a), c(eps), c(x), len(x), tuple(s[0::2]), tuple(s[1::2]), bool(t0), tuple(dtype(v) for v in w))
 
 
 # ---------------------------------------------------------------- helpers
 
 
+@intrinsic
+def _f32_from_bits(typingctx, n):
+    """The float32 whose IEEE bits are the int32 ``n`` (an LLVM bitcast, which vectorises)."""
+    if n != types.int32:
+        return None
+
+    def codegen(context, builder, sig, args):
+        return builder.bitcast(args[0], llvm_ir.FloatType())
+    return types.float32(types.int32), codegen
+
+
+_F = np.float32
+_LOG2E, _LN2_HI, _LN2_LO = _F(1.4426950408889634), _F(0.693359375), _F(-2.12194440e-4)
+_EXP_LO, _EXP_HI = _F(-87.0), _F(88.0)
+_TAYLOR = tuple(_F(1.0 / math.factorial(k)) for k in range(8))
+
+
 @nb.njit(**INLINE)
-def _tanh(x):
+def _exp32(x):
+    """exp(x) in float32 without a libm call, so that loops over it vectorise:
+    exp(x) = 2^n exp(r), n = round(x log2 e), r = x - n ln 2 (ln 2 in two parts, Cody-Waite),
+    exp(r) by its Taylor series to r^7 (|r| <= ln2 / 2: truncation < 3e-9 relative), 2^n built
+    from its exponent bits. x is clamped to [-87, 88] (the normal float32 range)."""
+    x = min(max(x, _EXP_LO), _EXP_HI)
+    n = np.floor(x * _LOG2E + _F(0.5))
+    r = x - n * _LN2_HI - n * _LN2_LO
+    c = _TAYLOR
+    p = c[0] + r * (c[1] + r * (c[2] + r * (c[3] + r * (c[4] + r * (c[5] + r * (c[6] + r * c[7]))))))
+    return p * _f32_from_bits(np.int32((np.int32(n) + np.int32(127)) << np.int32(23)))
+
+
+def _exp(x):
+    """exp in x's precision: libm for float64 (the reference numerics), ``_exp32`` for float32."""
+    return math.exp(x)
+
+
+@overload(_exp, inline="always")
+def _exp_impl(x):
+    if x == types.float32:
+        return lambda x: _exp32(x)
+    return lambda x: math.exp(x)
+
+
+@nb.njit(**INLINE)
+def _tanh(x, one):
     """tanh(x) = 1 - 2 / (1 + exp(2x)): one exp (~3x cheaper than libm tanh), exact to ~1e-16
-    absolute, saturates correctly (exp overflow -> 1, underflow -> -1)."""
-    return 1.0 - 2.0 / (1.0 + math.exp(2.0 * x))
+    absolute in float64 (~1e-7 in float32), saturates correctly (exp -> inf gives 1, -> 0 gives -1).
+    ``one`` is 1 in x's type."""
+    two = one + one
+    return one - two / (one + _exp(two * x))
+
+
+@nb.njit(**INLINE)
+def _tanh_row(h, d, n, one):
+    """d[:n] = tanh(h[:n]) (one loop of its own, so that it vectorises where exp does)."""
+    for i in range(n):
+        d[i] = _tanh(h[i], one)
 
 
 @nb.njit(**INLINE)
@@ -171,6 +248,27 @@ def _acc_vec_mat(v, M, out, n_in, n_out):
         j += 1
 
 
+@nb.njit(**INLINE)
+def _acc_mat_T(M, vT, outT, n_in, n_out, c0, T):
+    """outT[:n_out, t] += v_t[:n_in] @ M[:n_in, :n_out] for t < T, v_t = vT[:, c0 + t]: ``_acc_vec_mat``
+    of T vectors at once with the same operations per element in the same order (so the same
+    bits), the innermost loop over t (which vectorises however small n_out is)."""
+    j = 0
+    while j + 4 <= n_in:
+        for i in range(n_out):
+            m0 = M[j, i]; m1 = M[j + 1, i]; m2 = M[j + 2, i]; m3 = M[j + 3, i]
+            o = outT[i]; v0 = vT[j]; v1 = vT[j + 1]; v2 = vT[j + 2]; v3 = vT[j + 3]
+            for t in range(T):
+                o[t] += m0 * v0[c0 + t] + m1 * v1[c0 + t] + m2 * v2[c0 + t] + m3 * v3[c0 + t]
+        j += 4
+    while j < n_in:
+        for i in range(n_out):
+            m0 = M[j, i]; o = outT[i]; v0 = vT[j]
+            for t in range(T):
+                o[t] += m0 * v0[c0 + t]
+        j += 1
+
+
 # ---------------------------------------------------------------- forward: PVRNN.forward's blocks
 
 
@@ -179,10 +277,10 @@ def _posterior_sample_z(lw, lb, a, eps, T):
     """model.posterior and model.sample_z of one layer for steps 0..T-1:
     mu_q = tanh(A_mu),  sigma_q = exp(A_sigma),  z = mu_q + sigma_q eps."""
     Z = lb.z.shape[1]; a0 = lw.a0; e0 = lw.e0
-    po = lb.po; z = lb.z
+    po = lb.po; z = lb.z; one = z.dtype.type(1.0)
     for t in range(T):
         for i in range(Z):
-            mq = _tanh(a[t, a0 + i]); sq = math.exp(a[t, a0 + Z + i])
+            mq = _tanh(a[t, a0 + i], one); sq = _exp(a[t, a0 + Z + i])
             po[t, i] = mq; po[t, Z + i] = sq
             z[t, i] = mq + sq * eps[t, e0 + i]
 
@@ -199,9 +297,11 @@ def _state_updates(fw, buf, win):
     h1 = B1.h; d1 = B1.d; z1 = B1.z; h2 = B2.h; d2 = B2.d; z2 = B2.z
     h10, h20 = win.h0; d10, d20 = win.d0
     D1 = b1.shape[0]; D2 = b2.shape[0]; Z1 = z1.shape[1]; Z2 = z2.shape[1]
-    u1 = np.empty(D1); u2 = np.empty(D2)
-    in1 = np.empty(D1 + Z1 + D2); in2 = np.empty(D2 + Z2 + D1)
-    c1 = 1.0 - 1.0 / tau1; c2 = 1.0 - 1.0 / tau2
+    D1p = W1T.shape[1]; D2p = W2T.shape[1]
+    u1 = np.zeros(D1p, b1.dtype); u2 = np.zeros(D2p, b1.dtype)  # the padding stays 0
+    in1 = np.empty(D1 + Z1 + D2, b1.dtype); in2 = np.empty(D2 + Z2 + D1, b1.dtype)
+    one = b1.dtype.type(1.0)
+    c1 = one - one / tau1; c2 = one - one / tau2
     for t in range(win.T):
         if t == 0:
             hp1 = h10; dp1 = d10; hp2 = h20; dp2 = d20
@@ -220,34 +320,42 @@ def _state_updates(fw, buf, win):
             u1[i] = b1[i]
         for i in range(D2):
             u2[i] = b2[i]
-        _acc_vec_mat(in1, W1T, u1, D1 + Z1 + D2, D1)
-        _acc_vec_mat(in2, W2T, u2, D2 + Z2 + D1, D2)
+        _acc_vec_mat(in1, W1T, u1, D1 + Z1 + D2, D1p)
+        _acc_vec_mat(in2, W2T, u2, D2 + Z2 + D1, D2p)
         for i in range(D1):
-            hv = c1 * hp1[i] + u1[i] / tau1
-            h1[t, i] = hv; d1[t, i] = _tanh(hv)
+            h1[t, i] = c1 * hp1[i] + u1[i] / tau1
         for i in range(D2):
-            hv = c2 * hp2[i] + u2[i] / tau2
-            h2[t, i] = hv; d2[t, i] = _tanh(hv)
+            h2[t, i] = c2 * hp2[i] + u2[i] / tau2
+        _tanh_row(h1[t], d1[t], D1, one)
+        _tanh_row(h2[t], d2[t], D2, one)
 
 
 @nb.njit(**INLINE)
 def _prior(lw, lb, d_before, T, unit_first):
     """model.prior of one layer for steps 0..T-1, each from the previous step's d (``d_before``
     at step 0):  mu_p = tanh(W d^l_{t-1} + b),  sigma_p = exp(W' d^l_{t-1} + b');  N(0, 1) at
-    step 0 when ``unit_first`` (the true t = 0). Fills pr = [mu_p | sigma_p], lsp = log sigma_p."""
-    PT = lw.PT; p = lw.p; pr = lb.pr; lsp = lb.lsp; d = lb.d
-    D = d.shape[1]; Z = lsp.shape[1]
+    step 0 when ``unit_first`` (the true t = 0). Fills pr = [mu_p | sigma_p], lsp = log sigma_p,
+    and dT (d transposed, which ``_output_reconstruction`` reads too)."""
+    PT = lw.PT; p = lw.p; pr = lb.pr; lsp = lb.lsp; d = lb.d; dT = lb.dT; prT = lb.prT
+    D = d.shape[1]; Z = lsp.shape[1]; one = p.dtype.type(1.0); zero = p.dtype.type(0.0)
+    for i in range(D):
+        dT[i, 0] = d_before[i]
     for t in range(T):
-        if t == 0 and unit_first:
-            for i in range(Z):
-                pr[t, i] = 0.0; pr[t, Z + i] = 1.0; lsp[t, i] = 0.0
-            continue
-        for i in range(2 * Z):
-            pr[t, i] = p[i]
-        _acc_vec_mat(d_before if t == 0 else d[t - 1], PT, pr[t], D, 2 * Z)
+        for i in range(D):
+            dT[i, t + 1] = d[t, i]
+    for i in range(2 * Z):
+        for t in range(T):
+            prT[i, t] = p[i]
+    _acc_mat_T(PT, dT, prT, D, 2 * Z, 0, T)
+    for i in range(Z):
+        _tanh_row(prT[i], prT[i], T, one)
+    for t in range(T):
         for i in range(Z):
-            lsp[t, i] = pr[t, Z + i]
-            pr[t, i] = _tanh(pr[t, i]); pr[t, Z + i] = math.exp(pr[t, Z + i])
+            lsp[t, i] = prT[Z + i, t]
+            pr[t, i] = prT[i, t]; pr[t, Z + i] = _exp(prT[Z + i, t])
+    if unit_first:
+        for i in range(Z):
+            pr[0, i] = zero; pr[0, Z + i] = one; lsp[0, i] = zero
 
 
 @nb.njit(**INLINE)
@@ -257,36 +365,41 @@ def _kl_diag_gaussians(lw, lb, a, T, kl, l):
         KL = sum_i [ log sigma_p,i - log sigma_q,i + (sigma_q,i^2 + (mu_q,i - mu_p,i)^2) / (2 sigma_p,i^2) - 1/2 ]
     """
     Z = lb.lsp.shape[1]; a0 = lw.a0; po = lb.po; pr = lb.pr; lsp = lb.lsp
+    zero = kl.dtype.type(0.0); half = kl.dtype.type(0.5); two = kl.dtype.type(2.0)
     for t in range(T):
-        k = 0.0
+        k = zero
         for i in range(Z):
             mq = po[t, i]; sq = po[t, Z + i]; mp = pr[t, i]; sp = pr[t, Z + i]
-            k += lsp[t, i] - a[t, a0 + Z + i] + (sq * sq + (mq - mp) ** 2) / (2.0 * sp * sp) - 0.5
+            dm = mq - mp
+            k += lsp[t, i] - a[t, a0 + Z + i] + (sq * sq + dm * dm) / (two * sp * sp) - half
         kl[t, l] = k
 
 
 @nb.njit(**INLINE)
-def _output_reconstruction(fw, d1, x, T, xb, rec):
-    """model.output and model.reconstruction_error for steps 0..T-1:
+def _output_reconstruction(fw, dT, x, T, yT, xb, rec):
+    """model.output and model.reconstruction_error for steps 0..T-1 (from dT, d^1 transposed):
     X_bar_t = tanh(W_out d^1_t + b_out),  rec_t = ||X_t - X_bar_t||^2."""
     WoT = fw.WoT; bo = fw.bo
-    O = bo.shape[0]; D1 = d1.shape[1]
-    y = np.empty(O)
+    O = bo.shape[0]; D1 = dT.shape[0]; one = bo.dtype.type(1.0); zero = bo.dtype.type(0.0)
+    for i in range(O):
+        for t in range(T):
+            yT[i, t] = bo[i]
+    _acc_mat_T(WoT, dT, yT, D1, O, 1, T)
+    for i in range(O):
+        _tanh_row(yT[i], yT[i], T, one)
     for t in range(T):
+        r = zero
         for i in range(O):
-            y[i] = bo[i]
-        _acc_vec_mat(d1[t], WoT, y, D1, O)
-        r = 0.0
-        for i in range(O):
-            xv = _tanh(y[i]); xb[t, i] = xv
-            r += (x[t, i] - xv) ** 2
+            xv = yT[i, t]; xb[t, i] = xv
+            e = x[t, i] - xv
+            r += e * e
         rec[t] = r
 
 
 @nb.njit(**INLINE)
 def _free_energy(rec, kl, w, T):
     """model.free_energy:  F = sum_t [ ||X_t - X_bar_t||^2 + sum_l w^l KL^l_t ]."""
-    F = 0.0
+    F = rec.dtype.type(0.0)
     for t in range(T):
         r = rec[t]
         for l in range(len(w)):
@@ -306,7 +419,7 @@ def _forward(fw, buf, win):
     for l in range(len(fw.layers)):
         _prior(fw.layers[l], buf.layers[l], win.d0[l], T, win.t0)
         _kl_diag_gaussians(fw.layers[l], buf.layers[l], win.a, T, buf.kl, l)
-    _output_reconstruction(fw, buf.layers[0].d, win.x, T, buf.xb, buf.rec)
+    _output_reconstruction(fw, buf.layers[0].dT, win.x, T, buf.yT, buf.xb, buf.rec)
     return _free_energy(buf.rec, buf.kl, win.w, T)
 
 
@@ -317,10 +430,11 @@ def _forward(fw, buf, win):
 def _output_reconstruction_backward(xb, x, T, gy):
     """Backward of model.output and model.reconstruction_error to the output's pre-activation:
     dF/dy_t = -2 (X_t - X_bar_t) (1 - X_bar_t^2)."""
+    one = xb.dtype.type(1.0); m2 = xb.dtype.type(-2.0)
     for t in range(T):
         for i in range(xb.shape[1]):
             xv = xb[t, i]
-            gy[t, i] = -2.0 * (x[t, i] - xv) * (1.0 - xv * xv)
+            gy[t, i] = m2 * (x[t, i] - xv) * (one - xv * xv)
 
 
 @nb.njit(**INLINE)
@@ -330,13 +444,13 @@ def _kl_backward_prior(lb, w, T):
         dF/dmu_p = -w (mu_q - mu_p) / sigma_p^2,  dF/dsigma_p = w (1 / sigma_p - (sigma_q^2 + (mu_q - mu_p)^2) / sigma_p^3),
         through tanh (1 - mu_p^2) and exp (sigma_p).
     """
-    Z = lb.lsp.shape[1]; po = lb.po; pr = lb.pr; gp = lb.gp
+    Z = lb.lsp.shape[1]; po = lb.po; pr = lb.pr; gp = lb.gp; one = gp.dtype.type(1.0)
     for t in range(T):
         for i in range(Z):
             mq = po[t, i]; sq = po[t, Z + i]; mp = pr[t, i]; sp = pr[t, Z + i]
-            isp2 = 1.0 / (sp * sp); dm = mq - mp
-            gp[t, i] = -w * dm * isp2 * (1.0 - mp * mp)
-            gp[t, Z + i] = w * (1.0 / sp - (sq * sq + dm * dm) * isp2 / sp) * sp
+            isp2 = one / (sp * sp); dm = mq - mp
+            gp[t, i] = -w * dm * isp2 * (one - mp * mp)
+            gp[t, Z + i] = w * (one / sp - (sq * sq + dm * dm) * isp2 / sp) * sp
 
 
 @nb.njit(**INLINE)
@@ -348,33 +462,35 @@ def _state_updates_backward(fw, buf, win):
 
     plus the prior's pre-activation gradient into d_{t-1} (model.prior); stores dF/dz_t."""
     L1, L2 = fw.layers; B1, B2 = buf.layers
-    W1 = L1.W; P1 = L1.P; tau1 = L1.tau; W2 = L2.W; P2 = L2.P; tau2 = L2.tau
+    W1 = L1.Wp; P1 = L1.P; tau1 = L1.tau; W2 = L2.Wp; P2 = L2.P; tau2 = L2.tau
     d1 = B1.d; gz1 = B1.gz; gp1 = B1.gp; d2 = B2.d; gz2 = B2.gz; gp2 = B2.gp
     Wo = fw.Wo; gy = buf.gy; t0 = win.t0
     D1 = d1.shape[1]; D2 = d2.shape[1]; Z1 = gz1.shape[1]; Z2 = gz2.shape[1]; O = Wo.shape[0]
-    gd1 = np.zeros(D1); gd2 = np.zeros(D2)  # dF/dd_t from the future (steps > t)
-    gh1 = np.zeros(D1); gh2 = np.zeros(D2)  # dF/dh_{t+1} carried back through the leak
-    nd1 = np.zeros(D1); nd2 = np.zeros(D2)  # dF/dd_{t-1} being accumulated at step t
-    gu1 = np.empty(D1); gu2 = np.empty(D2)
-    gin1 = np.empty(D1 + Z1 + D2); gin2 = np.empty(D2 + Z2 + D1)
-    c1 = 1.0 - 1.0 / tau1; c2 = 1.0 - 1.0 / tau2
+    f = Wo.dtype; one = f.type(1.0); zero = f.type(0.0)
+    gd1 = np.zeros(D1, f); gd2 = np.zeros(D2, f)  # dF/dd_t from the future (steps > t)
+    gh1 = np.zeros(D1, f); gh2 = np.zeros(D2, f)  # dF/dh_{t+1} carried back through the leak
+    nd1 = np.zeros(D1, f); nd2 = np.zeros(D2, f)  # dF/dd_{t-1} being accumulated at step t
+    gu1 = np.empty(D1, f); gu2 = np.empty(D2, f)
+    n1 = W1.shape[1]; n2 = W2.shape[1]  # the drive inputs, padded
+    gin1 = np.empty(n1, f); gin2 = np.empty(n2, f)
+    c1 = one - one / tau1; c2 = one - one / tau2
     for t in range(win.T - 1, -1, -1):
         _acc_vec_mat(gy[t], Wo, gd1, O, D1)  # model.output: into d1_t
         for i in range(D1):
             dv = d1[t, i]
-            gh1[i] = gd1[i] * (1.0 - dv * dv) + c1 * gh1[i]
+            gh1[i] = gd1[i] * (one - dv * dv) + c1 * gh1[i]
             gu1[i] = gh1[i] / tau1
         for i in range(D2):
             dv = d2[t, i]
-            gh2[i] = gd2[i] * (1.0 - dv * dv) + c2 * gh2[i]
+            gh2[i] = gd2[i] * (one - dv * dv) + c2 * gh2[i]
             gu2[i] = gh2[i] / tau2
         # drive inputs: [d1_{t-1} | z1 | d2_{t-1}] (layer 1); [d2_{t-1} | z2 | d1_{t-1}] (layer 2)
-        for j in range(D1 + Z1 + D2):
-            gin1[j] = 0.0
-        for j in range(D2 + Z2 + D1):
-            gin2[j] = 0.0
-        _acc_vec_mat(gu1, W1, gin1, D1, D1 + Z1 + D2)
-        _acc_vec_mat(gu2, W2, gin2, D2, D2 + Z2 + D1)
+        for j in range(n1):
+            gin1[j] = zero
+        for j in range(n2):
+            gin2[j] = zero
+        _acc_vec_mat(gu1, W1, gin1, D1, n1)
+        _acc_vec_mat(gu2, W2, gin2, D2, n2)
         for j in range(D1):
             nd1[j] = gin1[j] + gin2[D2 + Z2 + j]
         for j in range(D2):
@@ -400,13 +516,14 @@ def _posterior_sample_z_backward(lw, lb, eps, w, T, g):
         dF/dA_mu = dF/dmu_q (1 - mu_q^2),  dF/dA_sigma = dF/dsigma_q sigma_q.
     """
     Z = lb.gz.shape[1]; a0 = lw.a0; e0 = lw.e0; po = lb.po; pr = lb.pr; gz = lb.gz
+    one = g.dtype.type(1.0)
     for t in range(T):
         for i in range(Z):
             mq = po[t, i]; sq = po[t, Z + i]; mp = pr[t, i]; sp = pr[t, Z + i]
-            isp2 = 1.0 / (sp * sp); dm = mq - mp
+            isp2 = one / (sp * sp); dm = mq - mp
             gmq = gz[t, i] + w * dm * isp2
-            gsq = gz[t, i] * eps[t, e0 + i] + w * (sq * isp2 - 1.0 / sq)
-            g[t, a0 + i] = gmq * (1.0 - mq * mq)
+            gsq = gz[t, i] * eps[t, e0 + i] + w * (sq * isp2 - one / sq)
+            g[t, a0 + i] = gmq * (one - mq * mq)
             g[t, a0 + Z + i] = gsq * sq
 
 
@@ -428,12 +545,14 @@ def _backward(fw, buf, win):
 @nb.njit(**NJ)
 def _adam(a, g, m, v, step, lr, T, beta1=0.9, beta2=0.999, eps=1e-8):
     """One Adam update of a[:T] (PyTorch's formulation)."""
-    bc1 = 1.0 - beta1 ** step; bc2 = 1.0 - beta2 ** step
+    f = a.dtype.type
+    bc1 = f(1.0 - beta1 ** step); bc2 = f(1.0 - beta2 ** step)
+    b1 = f(beta1); b2 = f(beta2); c1 = f(1.0 - beta1); c2 = f(1.0 - beta2); lr = f(lr); eps = f(eps)
     for t in range(T):
         for k in range(a.shape[1]):
             gv = g[t, k]
-            m[t, k] = beta1 * m[t, k] + (1.0 - beta1) * gv
-            v[t, k] = beta2 * v[t, k] + (1.0 - beta2) * gv * gv
+            m[t, k] = b1 * m[t, k] + c1 * gv
+            v[t, k] = b2 * v[t, k] + c2 * gv * gv
             a[t, k] -= lr * (m[t, k] / bc1) / (math.sqrt(v[t, k] / bc2) + eps)
 
 
@@ -446,7 +565,7 @@ def _optimise(fw, buf, win, iterations, lr):
     a = win.a; T = win.T; m = buf.m; v = buf.v; best = buf.best
     for t in range(T):
         for k in range(a.shape[1]):
-            m[t, k] = 0.0; v[t, k] = 0.0
+            m[t, k] = 0; v[t, k] = 0
     F0 = 0.0
     Fbest = np.inf
     for it in range(iterations):
@@ -481,16 +600,19 @@ def _optimise(fw, buf, win, iterations, lr):
 class FastWindow:
     """The fast path for one model: loss, gradient and ER optimisation over a window."""
 
-    def __init__(self, model, T_max: int = 100):
-        self.fw = Weights.from_model(model)
+    def __init__(self, model, T_max: int = 100, dtype=np.float64):
+        self.fw = Weights.from_model(model, dtype)
         self.buf = Buffers.allocate(self.fw, T_max)
         self.T_max = T_max
 
+    def window(self, a, eps, x, state0, t0, w) -> Window:
+        return make_window(a, eps, x, state0, t0, w, self.fw.dtype)
+
     def loss(self, a, eps, x, state0, t0, w) -> float:
-        return _forward(self.fw, self.buf, make_window(a, eps, x, state0, t0, w))
+        return _forward(self.fw, self.buf, self.window(a, eps, x, state0, t0, w))
 
     def loss_and_grad(self, a, eps, x, state0, t0, w):
-        win = make_window(a, eps, x, state0, t0, w)
+        win = self.window(a, eps, x, state0, t0, w)
         F = _forward(self.fw, self.buf, win)
         _backward(self.fw, self.buf, win)
         return F, self.buf.g[:win.T].copy()
@@ -498,7 +620,11 @@ class FastWindow:
     def optimise(self, a, eps, x, state0, t0, w, iterations: int, lr: float):
         """In place on ``a``; returns (F before, F after); buffers hold the final pass and, in
         ``rec0``, the first pass's reconstruction errors."""
-        return _optimise(self.fw, self.buf, make_window(a, eps, x, state0, t0, w), int(iterations), float(lr))
+        win = self.window(a, eps, x, state0, t0, w)
+        F = _optimise(self.fw, self.buf, win, int(iterations), float(lr))
+        if win.a is not a:
+            a[:] = win.a
+        return F
 
 
 # ---------------------------------------------------------------- B problems in one call
