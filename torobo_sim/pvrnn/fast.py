@@ -645,10 +645,13 @@ def optimise_batch(windows: list, problems: list, iterations: int, lrs) -> np.nd
     """``FastWindow.optimise`` of B problems in one call: ``windows`` B ``FastWindow``s (one
     per problem, of models of one configuration), ``problems`` B tuples (a, eps, x, state0, t0, w),
     each ``a`` updated in place; returns (B, 2) [F before, F after]."""
-    wins = tuple(make_window(*p) for p in problems)
-    if len(wins) != len(windows):
-        raise ValueError(f"optimise_batch: {len(windows)} windows for {len(wins)} problems")
+    if len(problems) != len(windows):
+        raise ValueError(f"optimise_batch: {len(windows)} windows for {len(problems)} problems")
+    wins = tuple(fw.window(*p) for fw, p in zip(windows, problems))
     F = np.zeros((len(wins), 2))
     _optimise_batch(tuple(fw.fw for fw in windows), tuple(fw.buf for fw in windows), wins, int(iterations),
                     np.asarray(lrs, dtype=np.float64), F)
+    for p, win in zip(problems, wins):
+        if win.a is not p[0]:  # a float32 copy
+            p[0][:] = win.a
     return F

@@ -36,6 +36,10 @@ from torobo_sim.checks import Field
 from torobo_sim.errors import UserError
 from torobo_sim.pvrnn.model import State, free_energy, reconstruction_error
 
+# The fast path's float types (docs/fast_path.md, "float32"): float64 is the reference numerics
+# every shipped result was made with; float32 is about 1.7x faster per ER iteration and agrees
+# within the tolerances stated there.
+PRECISIONS = {"float64": np.float64, "float32": np.float32}
 # Defaults chosen by measurement (docs/pvrnn.md, "Error regression": the ER-defaults table).
 DEFAULT_ITERATIONS = 30
 DEFAULT_LR = 0.03
@@ -47,6 +51,7 @@ INFERENCE_FIELDS = {
     "window": Field(int, low=1, high=MAX_WINDOW),
     "iterations": Field(int, low=1, high=10_000),
     "lr": Field(float, low=0.0, high=1.0, low_open=True),
+    "precision": Field(str, default="float64", choices=tuple(PRECISIONS)),
 }
 A_MU_CLIP = 0.999999
 
@@ -97,9 +102,13 @@ def reference_loss_and_grad(model, a, eps, x, state0, t0, w):
 
 class ErrorRegression:
     def __init__(self, model, window: int = 100, iterations: int = DEFAULT_ITERATIONS, lr: float = DEFAULT_LR,
-                 n_predict: int = 1, seed: int = 0, backend: str = "fast", sample: bool = True):
+                 n_predict: int = 1, seed: int = 0, backend: str = "fast", sample: bool = True,
+                 precision: str = "float64"):
         if backend not in ("fast", "reference"):
             raise UserError(f"unknown ER backend {backend!r}: expected fast or reference")
+        if precision not in PRECISIONS or (backend == "reference" and precision != "float64"):
+            raise UserError(f"ER precision {precision!r}: expected one of {', '.join(PRECISIONS)} "
+                            "(the reference backend is float64 only)")
         if window < 1 or iterations < 0 or n_predict < 1:
             raise UserError(f"bad ER settings: window {window}, iterations {iterations}, n_predict {n_predict}")
         self.model = copy.deepcopy(model).double().eval()
@@ -108,7 +117,8 @@ class ErrorRegression:
         from torobo_sim.pvrnn.fast import FastWindow, Weights
 
         self.fw = Weights.from_model(self.model)
-        self.fast = FastWindow(self.model, window) if backend == "fast" else None
+        self.fast = FastWindow(self.model, window, PRECISIONS[precision]) if backend == "fast" else None
+        self.precision = precision
         c = self.model.config
         self.Z1, self.Z2 = c.z_sizes
         self.window, self.iterations, self.lr = int(window), int(iterations), float(lr)
@@ -240,12 +250,13 @@ class ErrorRegression:
     def fast_outputs(self, F0, F1):
         """(F0, F1, x_bar, rec, kl, h1, d1, h2, d2) of the fast path's final pass."""
         T, b = self.T, self.fast.buf
-        (h1, d1), (h2, d2) = ((lb.h[:T], lb.d[:T]) for lb in b.layers)
-        return F0, F1, b.xb[:T].copy(), b.rec[:T].copy(), b.kl[:T].copy(), h1, d1, h2, d2
+        f = lambda v: v[:T].astype(np.float64)  # noqa: E731 - a copy (in float64 whatever the precision)
+        (h1, d1), (h2, d2) = ((f(lb.h), f(lb.d)) for lb in b.layers)
+        return F0, F1, f(b.xb), f(b.rec), f(b.kl), h1, d1, h2, d2
 
     def finish(self, w: float, F0, F1, xb, rec, kl, h1, d1, h2, d2) -> ERResult:
         """Steps 4-5 after the iterations: the carried states, the prior's prediction, the result."""
-        e_r_pre = self._e_r_pre if self.fast is None else float(self.fast.buf.rec0[:self.T].mean())
+        e_r_pre = self._e_r_pre if self.fast is None else float(self.fast.buf.rec0[:self.T].astype(np.float64).mean())
         T = self.T
         self.first_state = (h1[0].copy(), d1[0].copy(), h2[0].copy(), d2[0].copy())
         self.last_state = (h1[T - 1].copy(), d1[T - 1].copy(), h2[T - 1].copy(), d2[T - 1].copy())
@@ -268,8 +279,8 @@ class BatchedErrorRegression:
         ers = list(ers)
         if not ers or any(er.fast is None for er in ers):
             raise UserError("batched ER needs one or more ErrorRegressions on the fast backend")
-        if len({(er.window, er.iterations) for er in ers}) > 1:
-            raise UserError("batched ER: all problems need one window length and one iteration count")
+        if len({(er.window, er.iterations, er.precision) for er in ers}) > 1:
+            raise UserError("batched ER: all problems need one window length, iteration count and precision")
         self.ers = ers
         self.iterations = ers[0].iterations
 

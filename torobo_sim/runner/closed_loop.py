@@ -200,7 +200,8 @@ def build_episode(task, model_path, policy: str = "adaptive", seed: int = 0, ste
     sim = environment.make(protocol, seeds["human"], controller=controller)
     window = int(protocol.inference["window"])
     er = ErrorRegression(model, window=window, iterations=int(protocol.inference["iterations"]),
-                         lr=float(protocol.inference["lr"]), seed=seeds["inference"])
+                         lr=float(protocol.inference["lr"]), seed=seeds["inference"],
+                         precision=protocol.inference["precision"])
     regulator = MetaPriorRegulator(RegulationParams(**protocol.regulation), policy=spec.rule,
                                    seed=seeds["regulator"], window=window)
     # Files are named by content hash and base name, never by an absolute path, so that logs
