@@ -82,6 +82,7 @@ def _logs(folder: Path) -> None:
     shutil.copy(w.partial_path, folder / "nochunk.mcap.0123abcd.partial")
     w.discard()
     (folder / "held.mcap.89abcdef.partial").write_bytes(raw)
+    write_log(folder / "other_logs" / "other.mcap", "task1", "m1", "adaptive", {"w": np.ones(n), "phase": np.full(n, "interaction")})
     (folder / "empty_dir").mkdir()
     (folder / "an").mkdir()
     (folder / "an" / "metrics.json").write_text("{}\n")
@@ -127,6 +128,8 @@ CASES = [
     ("task-sensor-string", ["run", "{d}/sensor_string.toml", "--model", str(MODEL), "--out", "{d}/x.mcap"], 2, "[sensor] dropout = 'lots'"),
     ("task-no-schedule", ["run", "{d}/no_blocks.toml", "--model", str(MODEL), "--out", "{d}/x.mcap"], 2, "missing [[block]]"),
     # run: --set, through the task file's validator
+    ("set-precision-unknown", RUN_OUT + ["--set", "inference.precision=float16"], 2,
+     "[inference] precision = 'float16': expected one of float64, float32"),
     ("set-gain-nan", RUN_OUT + ["--set", "controller.gain_scale=nan"], 2, "[controller] gain_scale = nan"),
     ("set-gain-zero", RUN_OUT + ["--set", "controller.gain_scale=0"], 2, "[controller] gain_scale = 0"),
     ("set-gain-negative", RUN_OUT + ["--set", "controller.gain_scale=-1"], 2, "[controller] gain_scale = -1"),
@@ -189,6 +192,11 @@ CASES = [
     ("analyze-garbage", ["analyze", "{d}/garbage.mcap", "--out", "{d}/an2"], 2, "garbage.mcap: not a readable MCAP log"),
     ("analyze-bit-flip", ["analyze", "{d}/flipped.mcap", "--out", "{d}/an2"], 2, "flipped.mcap: run metadata fails its checksum"),
     ("analyze-out-exists", ["analyze", "{d}/logs", "--out", "{d}/an"], 2, "exists"),
+    # compare
+    ("compare-missing", ["compare", "{d}/logs", "{d}/missing"], 2, "missing: no such log file or folder"),
+    ("compare-bit-flip", ["compare", "{d}/logs", "{d}/flipped.mcap"], 2, "fails its checksum"),
+    ("compare-no-partner", ["compare", "{d}/logs", "{d}/other_logs"], 2, "without a partner in the other set"),
+    ("compare-json-exists", ["compare", "{d}/logs", "{d}/logs", "--json", "{d}/exists.json"], 2, "exists.json: output file exists"),
     # recover
     ("recover-missing", ["recover", "{d}/missing.mcap.partial"], 2, "missing.mcap.partial: no such partial log"),
     ("recover-not-partial", ["recover", "{d}/notpartial.mcap.tmp"], 2, "expected a killed run's .partial file"),

@@ -21,15 +21,16 @@ def _problem(rng, T=40):
     return [rng.normal(0, 0.4, (T, 12)), rng.normal(size=(T, 6)), rng.uniform(-0.8, 0.8, (T, 4)), st]
 
 
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
 @pytest.mark.parametrize("t0", [True, False])
-def test_batched_kernel_equals_each_problem_alone(t0):
+def test_batched_kernel_equals_each_problem_alone(t0, dtype):
     """Three models, three windows, meta-priors and learning rates in one call."""
     models = [load_model(p)[0].double() for p in MODELS]
     rng = np.random.default_rng(5)
     probs = [_problem(rng) + [t0, (w, w)] for w in (1.0, 0.01, 0.3)]
     lrs = [0.03, 0.01, 0.05]
-    batch = [FastWindow(m, 40) for m in models]
-    alone = [FastWindow(m, 40) for m in models]
+    batch = [FastWindow(m, 40, dtype) for m in models]
+    alone = [FastWindow(m, 40, dtype) for m in models]
     a_batch = [p[0].copy() for p in probs]
     F = optimise_batch(batch, [(a, *p[1:]) for a, p in zip(a_batch, probs)], 7, lrs)
     for b, (fw, p) in enumerate(zip(alone, probs)):
@@ -40,9 +41,10 @@ def test_batched_kernel_equals_each_problem_alone(t0):
         assert np.array_equal(fw.buf.xb, batch[b].buf.xb) and np.array_equal(fw.buf.rec0, batch[b].buf.rec0)
 
 
-def test_batched_er_equals_each_er_alone():
+@pytest.mark.parametrize("precision", ["float64", "float32"])
+def test_batched_er_equals_each_er_alone(precision):
     obs = render_cycles(sample_pfsm(4, np.random.default_rng(2)))
-    make = lambda: [ErrorRegression(load_model(p)[0], window=20, iterations=3, seed=k)  # noqa: E731
+    make = lambda: [ErrorRegression(load_model(p)[0], window=20, iterations=3, seed=k, precision=precision)  # noqa: E731
                     for k, p in enumerate(MODELS)]
     alone, batch = make(), BatchedErrorRegression(make())
     for t in range(30):  # the window fills and slides

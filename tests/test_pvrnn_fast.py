@@ -53,6 +53,55 @@ def test_fast_matches_reference_shipped_model():
     _check(model, 2)
 
 
+# float32 against float64 autograd (docs/fast_path.md, "float32"): relative loss, and gradient
+# elementwise against its largest magnitude and in norm; measured at most 4e-7 and 4e-6.
+F32_LOSS_RTOL, F32_GRAD_TOL = 1e-5, 1e-4
+
+
+def _scaled(seed, scale):
+    m = init_weights(PVRNN(), seed)
+    with torch.no_grad():
+        for p in m.parameters():
+            p.mul_(scale)
+    return m
+
+
+@pytest.mark.parametrize("which", ["random", "random_3x", "shipped"])
+def test_float32_path_agrees_with_autograd_within_tolerance(which):
+    model = {"random": lambda: init_weights(PVRNN(), 7), "random_3x": lambda: _scaled(8, 3.0),
+             "shipped": lambda: load_model(SHIPPED)[0]}[which]().double()
+    fast = FastWindow(model, 100, np.float32)
+    for T in (40, 100):
+        a, eps, x, st = _window(3, T=T)
+        for t0 in (True, False):
+            for w in ((1.0, 1.0), (0.01, 0.3)):
+                F1, g1 = fast.loss_and_grad(a, eps, x, st, t0, w)
+                F2, g2 = reference_loss_and_grad(model, a, eps, x, st, t0, w)
+                assert g1.dtype == np.float32
+                assert abs(F1 / F2 - 1) <= F32_LOSS_RTOL
+                assert np.abs(g1 - g2).max() <= F32_GRAD_TOL * np.abs(g2).max()
+                assert np.linalg.norm(g1 - g2) <= F32_GRAD_TOL * np.linalg.norm(g2)
+                assert np.abs(g1 - g2).max() > 0  # float32 really ran
+
+
+def test_float32_er_follows_float64_er_and_hands_on_float64():
+    model, _ = load_model(SHIPPED)
+    x = P.render_cycles(["A", "B", "C"])
+    e64 = ErrorRegression(model, window=15, iterations=4, precision="float64")
+    e32 = ErrorRegression(model, window=15, iterations=4, precision="float32")
+    for t in range(20):  # grows to 15, then slides
+        r64, r32 = e64.step(x[t], 1.0), e32.step(x[t], 1.0)
+        if t == 0:  # one step: rounding only
+            np.testing.assert_allclose(r32.prediction, r64.prediction, atol=1e-6)
+    for f in ("prediction", "recon_window", "kl", "d_l1", "d_l2"):
+        assert getattr(r32, f).dtype == np.float64
+    # Adam's first steps move each A by ~lr along its gradient's sign, so near-zero gradients
+    # that round differently send the two apart at the 1e-3 level (docs/fast_path.md): close, not equal
+    np.testing.assert_allclose(r32.prediction, r64.prediction, atol=2e-2)
+    assert r32.free_energy_after == pytest.approx(r64.free_energy_after, rel=2e-2)
+    assert not np.array_equal(r32.d_l1, r64.d_l1)
+
+
 def test_fast_gradient_is_a_gradient():
     """Finite differences of the fast loss agree with the fast gradient (independent of torch)."""
     m = init_weights(PVRNN(), 3).double()
@@ -112,6 +161,10 @@ def test_er_rejects_bad_input():
     model, _ = load_model(SHIPPED)
     with pytest.raises(UserError):
         ErrorRegression(model, backend="gpu")
+    with pytest.raises(UserError, match="precision 'float16'"):
+        ErrorRegression(model, precision="float16")
+    with pytest.raises(UserError, match="float64 only"):
+        ErrorRegression(model, backend="reference", precision="float32")
     er = ErrorRegression(model)
     with pytest.raises(UserError):
         er.step(np.array([0.0, np.nan, 0.0, 0.0]), 1.0)
