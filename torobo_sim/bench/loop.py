@@ -2,11 +2,13 @@
 real time (10 Hz: 3,000 steps are 300 s of interaction), on the CPUs the process may use
 (``cpus``; pin it to one core with ``taskset -c 0`` for per-core figures).
 
-- ``x_real_time``: one episode (``run_episode``), model pfsm_seed0, adaptive, seed 0;
+- ``x_real_time``: one episode (``run_episode``), model pfsm_seed0, adaptive, seed 0, at the
+  default settings (ER in float64), and ``x_real_time_float32`` the same episode with
+  ``inference.precision = float32``, side by side;
 - ``lockstep_x_real_time``: per-episode factor of B = 1, 4, 8 episodes run in lockstep
   (``run_lockstep``: B simulations, one batched ER call per step; the shipped models cycled,
-  seed b), and ``lockstep_episodes_x_real_time`` = B times it (episodes x real time per core);
-  ``lockstep4_x_real_time`` is the B = 4 figure.
+  seed b; ER in float32, ``lockstep_precision``), and ``lockstep_episodes_x_real_time`` = B
+  times it (episodes x real time per core); ``lockstep4_x_real_time`` is the B = 4 figure.
 """
 
 from __future__ import annotations
@@ -15,6 +17,8 @@ import os
 import tempfile
 import time
 from pathlib import Path
+
+LOCKSTEP_PRECISION = "float32"  # the ER precision of the float32 episode and the lockstep figures
 
 
 def run(quick: bool = False) -> dict:
@@ -28,28 +32,36 @@ def run(quick: bool = False) -> dict:
     lock_steps = 100 if quick else 600
     model = paths.MODELS_DIR / "pfsm_seed0.pt"
     models = sorted(paths.MODELS_DIR.glob("pfsm_seed*.pt"))
+    f32 = {"inference.precision": LOCKSTEP_PRECISION}
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         res = run_episode("task1", model, policy="adaptive", seed=0, steps=steps,
                           out_path=Path(tmp) / "bench.mcap")
         wall = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        run_episode("task1", model, policy="adaptive", seed=0, steps=steps, out_path=Path(tmp) / "f32.mcap",
+                    overrides=f32)
+        wall32 = time.perf_counter() - t0
         size = (Path(tmp) / "bench.mcap").stat().st_size
         lock = {}
         for B in (1, 4, 8):
             t0 = time.perf_counter()
             run_lockstep("task1", [models[b % len(models)] for b in range(B)], list(range(B)),
-                         [Path(tmp) / f"lock{B}_{b}.mcap" for b in range(B)], steps=lock_steps)
+                         [Path(tmp) / f"lock{B}_{b}.mcap" for b in range(B)], steps=lock_steps, overrides=f32)
             lock[str(B)] = (lock_steps / 10.0) / (time.perf_counter() - t0)
     sim_s = steps / 10.0
     out = {"steps": steps, "cpus": len(os.sched_getaffinity(0)), "wall_s": wall, "real_time_s": sim_s,
            "x_real_time": sim_s / wall, "ms_per_step": 1e3 * wall / steps, "log_bytes": size,
-           "switches": res.switches, "lockstep_steps": lock_steps, "lockstep_x_real_time": lock,
+           "switches": res.switches, "x_real_time_float32": sim_s / wall32, "ms_per_step_float32": 1e3 * wall32 / steps,
+           "lockstep_precision": LOCKSTEP_PRECISION, "lockstep_steps": lock_steps, "lockstep_x_real_time": lock,
            "lockstep_episodes_x_real_time": {b: int(b) * x for b, x in lock.items()},
            "lockstep4_x_real_time": lock["4"]}
     print(f"Task 1, {steps} steps, model {model.name}, adaptive, default ER settings, {out['cpus']} CPU(s)")
     print(f"  wall {wall:.1f} s for {sim_s:.0f} s of interaction: {out['x_real_time']:.1f}x real time "
           f"({out['ms_per_step']:.1f} ms per step; goal >= 15x), log {size / 1e6:.1f} MB")
-    print(f"  lockstep, {lock_steps} steps: " + ", ".join(
+    print(f"  the same with ER in float32: {out['x_real_time_float32']:.1f}x real time "
+          f"({out['ms_per_step_float32']:.1f} ms per step)")
+    print(f"  lockstep, ER in {LOCKSTEP_PRECISION}, {lock_steps} steps: " + ", ".join(
         f"B={b} {x:.1f}x per episode ({int(b) * x:.1f} episodes x real time)" for b, x in lock.items())
           + " (goal: B=4 >= 8x per episode)")
     return out

@@ -7,12 +7,16 @@ one run. Figures:
   with plain eager PyTorch, step by step through the named equation functions (the naive loop);
 - ``eager_reference_ms``: the same with ``PVRNN.forward`` (the reference: posterior/prior/KL/
   output vectorised over time, one fused matmul per step);
-- ``fast_ms``: one iteration of the numba path (forward + backward + Adam), inside the ER loop;
-- ``er_step_ms``: one ``ErrorRegression.step`` at the default iterations, window full;
+- ``fast_ms``: one iteration of the numba path (forward + backward + Adam), inside the ER loop,
+  in float32 (``fast_precision``; ``[inference] precision = "float32"``), and
+  ``fast_float64_ms`` the same in float64 (the default, the reference numerics);
+- ``er_step_ms``: one ``ErrorRegression.step`` at the default settings (float64), window full,
+  and ``er_step_float32_ms`` the same in float32;
 - ``four_models_step_ms``: one step of 4 models (sequential, one core) and the steps/s it allows;
 - ``batched_step_ms``: one lockstep ER step of B = 1, 4, 8 problems in one batched call
   (``BatchedErrorRegression``: the shipped models cycled, seed b each, window full, the default
-  iterations), ``batched_ratio_to_1`` each over B = 1, ``batched_ms_per_problem``;
+  iterations, float32 like ``fast_ms``), ``batched_ratio_to_1`` each over B = 1,
+  ``batched_ms_per_problem``;
 - ``train_epoch_s``: one training epoch on 10 x 4,000 steps, default scheme and full BPTT, and
   what the paper's 50,000 epochs would cost at each rate.
 """
@@ -23,6 +27,8 @@ import time
 
 import numpy as np
 import torch
+
+FAST = "float32"  # the precision of ``fast_ms`` and the batched figures
 
 
 def _median_time(fn, repeats: int, warmup: int = 1) -> float:
@@ -70,7 +76,7 @@ def _stepwise_loss(model, a, eps, x, state0):
     return F
 
 
-def _batched_steps(obs, T: int, repeats: int) -> dict:
+def _batched_steps(obs, T: int, repeats: int, precision: str) -> dict:
     """One batched ER step of B = 1, 4, 8 problems (window full), medians."""
     from torobo_sim.paths import MODELS_DIR
     from torobo_sim.pvrnn.checkpoint import load_model
@@ -80,7 +86,8 @@ def _batched_steps(obs, T: int, repeats: int) -> dict:
     models = [load_model(p)[0] for p in shipped] or [_model()[0]]
     out = {"batched_step_ms": {}, "batched_ratio_to_1": {}, "batched_ms_per_problem": {}}
     for B in (1, 4, 8):
-        ber = BatchedErrorRegression([ErrorRegression(models[b % len(models)], seed=b) for b in range(B)])
+        ber = BatchedErrorRegression([ErrorRegression(models[b % len(models)], seed=b, precision=precision)
+                                      for b in range(B)])
         t_idx = [0]
 
         def step():
@@ -99,7 +106,7 @@ def _batched_steps(obs, T: int, repeats: int) -> dict:
 def run(quick: bool = False) -> dict:
     from torobo_sim.motion.primitives import generate_pfsm_dataset, render_cycles, sample_pfsm
     from torobo_sim.pvrnn.fast import FastWindow
-    from torobo_sim.pvrnn.inference import DEFAULT_ITERATIONS, ErrorRegression, reference_window
+    from torobo_sim.pvrnn.inference import DEFAULT_ITERATIONS, PRECISIONS, ErrorRegression, reference_window
     from torobo_sim.pvrnn.train import Trainer
 
     torch.set_num_threads(1)
@@ -122,31 +129,37 @@ def run(quick: bool = False) -> dict:
         at = torch.tensor(a, requires_grad=True)
         _stepwise_loss(m64, at, et, xt, st).backward()
 
-    fast = FastWindow(m64, T)
     n_it = 50
     aa = a.copy()
 
-    def fast_iters():
-        aa[:] = a
-        fast.optimise(aa, eps, x, st, False, (1.0, 1.0), n_it, 0.03)
+    def fast_iters(fast):
+        def go():
+            aa[:] = a
+            fast.optimise(aa, eps, x, st, False, (1.0, 1.0), n_it, 0.03)
+        return go
 
-    res = {"model": model_name, "window": T}
+    res = {"model": model_name, "window": T, "fast_precision": FAST}
     res["eager_stepwise_ms"] = 1e3 * _median_time(eager_step, max(3, rep // 3))
     res["eager_reference_ms"] = 1e3 * _median_time(eager_ref, rep)
-    res["fast_ms"] = 1e3 * _median_time(fast_iters, rep) / n_it
+    for prec, key in ((FAST, "fast_ms"), ("float64", "fast_float64_ms")):  # side by side
+        res[key] = 1e3 * _median_time(fast_iters(FastWindow(m64, T, PRECISIONS[prec])), rep) / n_it
+    res["ratio_float64_over_fast"] = res["fast_float64_ms"] / res["fast_ms"]
     res["ratio_stepwise_over_fast"] = res["eager_stepwise_ms"] / res["fast_ms"]
     res["ratio_reference_over_fast"] = res["eager_reference_ms"] / res["fast_ms"]
 
     # ER steps at the default iterations, window full, on PFSM observations
     obs = render_cycles(sample_pfsm(12, np.random.default_rng(1)))
     ers = [ErrorRegression(model, seed=k) for k in range(4)]
+    er32 = ErrorRegression(model, seed=0, precision=FAST)
     for t in range(T):
-        for er in ers:
+        for er in ers + [er32]:
             er.step(obs[t], 1.0)
     t_idx = [T]
 
-    def er_step():
-        ers[0].step(obs[t_idx[0] % len(obs)], 1.0); t_idx[0] += 1
+    def er_step(er):
+        def go():
+            er.step(obs[t_idx[0] % len(obs)], 1.0); t_idx[0] += 1
+        return go
 
     def four_steps():
         for er in ers:
@@ -154,10 +167,11 @@ def run(quick: bool = False) -> dict:
         t_idx[0] += 1
 
     res["er_iterations"] = DEFAULT_ITERATIONS
-    res["er_step_ms"] = 1e3 * _median_time(er_step, 10 if quick else 40)
+    res["er_step_ms"] = 1e3 * _median_time(er_step(ers[0]), 10 if quick else 40)
+    res["er_step_float32_ms"] = 1e3 * _median_time(er_step(er32), 10 if quick else 40)
     res["four_models_step_ms"] = 1e3 * _median_time(four_steps, 5 if quick else 20)
     res["four_models_steps_per_s"] = 1e3 / res["four_models_step_ms"]
-    res.update(_batched_steps(obs, T, 5 if quick else 20))
+    res.update(_batched_steps(obs, T, 5 if quick else 20, FAST))
 
     # training epochs on 10 x 4,000 steps
     xd, _ = generate_pfsm_dataset()
@@ -173,11 +187,13 @@ def run(quick: bool = False) -> dict:
     print(f"{'ER iteration (fwd+bwd wrt A)':34s} {'ms':>9s} {'x fast':>8s}")
     print(f"{'  eager, step by step':34s} {res['eager_stepwise_ms']:9.3f} {res['ratio_stepwise_over_fast']:8.1f}")
     print(f"{'  eager reference (model.py)':34s} {res['eager_reference_ms']:9.3f} {res['ratio_reference_over_fast']:8.1f}")
-    print(f"{'  fast (numba, incl. Adam)':34s} {res['fast_ms']:9.3f} {1.0:8.1f}")
-    print(f"ER step at {DEFAULT_ITERATIONS} iterations: {res['er_step_ms']:.2f} ms")
+    print(f"{'  fast, float64 (numba, incl. Adam)':34s} {res['fast_float64_ms']:9.3f} {res['ratio_float64_over_fast']:8.1f}")
+    print(f"{'  fast, float32 (numba, incl. Adam)':34s} {res['fast_ms']:9.3f} {1.0:8.1f}  (goal <= 0.21)")
+    print(f"ER step at {DEFAULT_ITERATIONS} iterations: {res['er_step_ms']:.2f} ms (float64), "
+          f"{res['er_step_float32_ms']:.2f} ms (float32)")
     print(f"4 models, one step each (sequential): {res['four_models_step_ms']:.2f} ms "
           f"({res['four_models_steps_per_s']:.1f} steps/s)")
-    print("batched ER step (B problems, one call): " + ", ".join(
+    print(f"batched ER step, {FAST} (B problems, one call): " + ", ".join(
         f"B={b} {ms:.2f} ms ({res['batched_ratio_to_1'][b]:.2f}x B=1, {res['batched_ms_per_problem'][b]:.2f} per problem)"
         for b, ms in res["batched_step_ms"].items()))
     print(f"training epoch, 10 x 4,000: default (TBPTT chunks of 100) {res['train_epoch_default_s']:.3f} s, "

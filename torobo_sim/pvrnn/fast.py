@@ -63,6 +63,7 @@ class Layer(NamedTuple):
     Wp: np.ndarray  # W, its columns padded the same way
     b: np.ndarray   # (D,) b^l_h (w_dd's bias)
     P: np.ndarray   # (2Z, D) prior weights, rows [mu (Z) | log sigma (Z)]: prior_mu ; prior_sigma
+    Pp: np.ndarray  # P, its columns padded to a multiple of PAD
     PT: np.ndarray  # P transposed
     p: np.ndarray   # (2Z,) prior biases
     tau: float
@@ -75,6 +76,7 @@ class Weights(NamedTuple):
 
     layers: tuple
     Wo: np.ndarray   # (O, D1) w_out
+    Wop: np.ndarray  # Wo, its columns padded to a multiple of PAD
     WoT: np.ndarray
     bo: np.ndarray   # (O,)
 
@@ -89,11 +91,11 @@ class Weights(NamedTuple):
             W = np.concatenate([n(model.w_dd[l].weight), n(model.w_zd[l].weight), n(others[l].weight)], 1)
             P = np.concatenate([n(model.prior_mu[l].weight), n(model.prior_sigma[l].weight)], 0)
             p = np.concatenate([n(model.prior_mu[l].bias), n(model.prior_sigma[l].bias)])
-            layers.append(Layer(W, _padded(W.T), _padded(W), n(model.w_dd[l].bias), P, np.ascontiguousarray(P.T), p,
+            layers.append(Layer(W, _padded(W.T), _padded(W), n(model.w_dd[l].bias), P, _padded(P), np.ascontiguousarray(P.T), p,
                                 dtype(c.taus[l]), a0, e0))
             a0, e0 = a0 + 2 * Z, e0 + Z
         Wo = n(model.w_out.weight)
-        return cls(tuple(layers), Wo, np.ascontiguousarray(Wo.T), n(model.w_out.bias))
+        return cls(tuple(layers), Wo, _padded(Wo), np.ascontiguousarray(Wo.T), n(model.w_out.bias))
 
     @property
     def dtype(self):
@@ -107,8 +109,8 @@ class Weights(NamedTuple):
 class LayerBuffers(NamedTuple):
     """One layer's values over the window, one row per step."""
 
-    h: np.ndarray    # (T_max, D)
-    d: np.ndarray    # (T_max, D)
+    h: np.ndarray    # (T_max, Dp): D padded to a multiple of PAD, the padding 0 (tanh's loop covers it whole)
+    d: np.ndarray    # (T_max, Dp)
     z: np.ndarray    # (T_max, Z)
     po: np.ndarray   # (T_max, 2Z) posterior [mu_q | sigma_q]
     pr: np.ndarray   # (T_max, 2Z) prior [mu_p | sigma_p]
@@ -140,7 +142,8 @@ class Buffers(NamedTuple):
         layers = []
         for lw in fw.layers:
             D, Z = lw.b.shape[0], lw.p.shape[0] // 2
-            layers.append(LayerBuffers(f(T_max, D), f(T_max, D), f(T_max, Z), f(T_max, 2 * Z), f(T_max, 2 * Z),
+            Dp = lw.WT.shape[1]
+            layers.append(LayerBuffers(f(T_max, Dp), f(T_max, Dp), f(T_max, Z), f(T_max, 2 * Z), f(T_max, 2 * Z),
                                        f(T_max, Z), f(T_max, Z), f(T_max, 2 * Z), f(D, T_max + 1), f(2 * Z, T_max)))
         n_a = sum(lw.p.shape[0] for lw in fw.layers)
         return cls(tuple(layers), f(T_max, fw.O), f(T_max), f(T_max, len(layers)), f(fw.O, T_max), f(T_max, fw.O),
@@ -326,8 +329,8 @@ def _state_updates(fw, buf, win):
             h1[t, i] = c1 * hp1[i] + u1[i] / tau1
         for i in range(D2):
             h2[t, i] = c2 * hp2[i] + u2[i] / tau2
-        _tanh_row(h1[t], d1[t], D1, one)
-        _tanh_row(h2[t], d2[t], D2, one)
+        _tanh_row(h1[t], d1[t], D1p, one)  # the padding: tanh(0) = 0
+        _tanh_row(h2[t], d2[t], D2p, one)
 
 
 @nb.njit(**INLINE)
@@ -337,7 +340,7 @@ def _prior(lw, lb, d_before, T, unit_first):
     step 0 when ``unit_first`` (the true t = 0). Fills pr = [mu_p | sigma_p], lsp = log sigma_p,
     and dT (d transposed, which ``_output_reconstruction`` reads too)."""
     PT = lw.PT; p = lw.p; pr = lb.pr; lsp = lb.lsp; d = lb.d; dT = lb.dT; prT = lb.prT
-    D = d.shape[1]; Z = lsp.shape[1]; one = p.dtype.type(1.0); zero = p.dtype.type(0.0)
+    D = lw.b.shape[0]; Z = lsp.shape[1]; one = p.dtype.type(1.0); zero = p.dtype.type(0.0)
     for i in range(D):
         dT[i, 0] = d_before[i]
     for t in range(T):
@@ -462,20 +465,21 @@ def _state_updates_backward(fw, buf, win):
 
     plus the prior's pre-activation gradient into d_{t-1} (model.prior); stores dF/dz_t."""
     L1, L2 = fw.layers; B1, B2 = buf.layers
-    W1 = L1.Wp; P1 = L1.P; tau1 = L1.tau; W2 = L2.Wp; P2 = L2.P; tau2 = L2.tau
+    W1 = L1.Wp; P1 = L1.Pp; tau1 = L1.tau; W2 = L2.Wp; P2 = L2.Pp; tau2 = L2.tau
     d1 = B1.d; gz1 = B1.gz; gp1 = B1.gp; d2 = B2.d; gz2 = B2.gz; gp2 = B2.gp
-    Wo = fw.Wo; gy = buf.gy; t0 = win.t0
-    D1 = d1.shape[1]; D2 = d2.shape[1]; Z1 = gz1.shape[1]; Z2 = gz2.shape[1]; O = Wo.shape[0]
+    Wo = fw.Wop; gy = buf.gy; t0 = win.t0
+    D1 = L1.b.shape[0]; D2 = L2.b.shape[0]; Z1 = gz1.shape[1]; Z2 = gz2.shape[1]; O = Wo.shape[0]
+    D1p = d1.shape[1]; D2p = d2.shape[1]  # padded: the outputs of the products into d
     f = Wo.dtype; one = f.type(1.0); zero = f.type(0.0)
-    gd1 = np.zeros(D1, f); gd2 = np.zeros(D2, f)  # dF/dd_t from the future (steps > t)
+    gd1 = np.zeros(D1p, f); gd2 = np.zeros(D2p, f)  # dF/dd_t from the future (steps > t); padding 0
     gh1 = np.zeros(D1, f); gh2 = np.zeros(D2, f)  # dF/dh_{t+1} carried back through the leak
-    nd1 = np.zeros(D1, f); nd2 = np.zeros(D2, f)  # dF/dd_{t-1} being accumulated at step t
+    nd1 = np.zeros(D1p, f); nd2 = np.zeros(D2p, f)  # dF/dd_{t-1} being accumulated at step t
     gu1 = np.empty(D1, f); gu2 = np.empty(D2, f)
     n1 = W1.shape[1]; n2 = W2.shape[1]  # the drive inputs, padded
     gin1 = np.empty(n1, f); gin2 = np.empty(n2, f)
     c1 = one - one / tau1; c2 = one - one / tau2
     for t in range(win.T - 1, -1, -1):
-        _acc_vec_mat(gy[t], Wo, gd1, O, D1)  # model.output: into d1_t
+        _acc_vec_mat(gy[t], Wo, gd1, O, D1p)  # model.output: into d1_t
         for i in range(D1):
             dv = d1[t, i]
             gh1[i] = gd1[i] * (one - dv * dv) + c1 * gh1[i]
@@ -500,8 +504,8 @@ def _state_updates_backward(fw, buf, win):
         for j in range(Z2):
             gz2[t, j] = gin2[D2 + j]
         if not (t == 0 and t0):  # model.prior: into d_{t-1}
-            _acc_vec_mat(gp1[t], P1, nd1, 2 * Z1, D1)
-            _acc_vec_mat(gp2[t], P2, nd2, 2 * Z2, D2)
+            _acc_vec_mat(gp1[t], P1, nd1, 2 * Z1, D1p)
+            _acc_vec_mat(gp2[t], P2, nd2, 2 * Z2, D2p)
         for j in range(D1):
             gd1[j] = nd1[j]
         for j in range(D2):

@@ -213,7 +213,7 @@ class ErrorRegression:
 
         b = Buffers.allocate(self.fw, T)
         _forward(self.fw, b, make_window(a, eps, self.x[:T], self.state0, self.t0, (0.0, 0.0)))
-        (h1, d1), (h2, d2) = ((lb.h, lb.d) for lb in b.layers)
+        (h1, d1), (h2, d2) = ((lb.h[:, :lw.b.shape[0]], lb.d[:, :lw.b.shape[0]]) for lb, lw in zip(b.layers, self.fw.layers))
         return h1, d1, h2, d2
 
     # -------------------------------------------------------------- the step
@@ -251,7 +251,8 @@ class ErrorRegression:
         """(F0, F1, x_bar, rec, kl, h1, d1, h2, d2) of the fast path's final pass."""
         T, b = self.T, self.fast.buf
         f = lambda v: v[:T].astype(np.float64)  # noqa: E731 - a copy (in float64 whatever the precision)
-        (h1, d1), (h2, d2) = ((f(lb.h), f(lb.d)) for lb in b.layers)
+        (h1, d1), (h2, d2) = ((f(lb.h[:, :lw.b.shape[0]]), f(lb.d[:, :lw.b.shape[0]]))
+                              for lb, lw in zip(b.layers, self.fast.fw.layers))
         return F0, F1, f(b.xb), f(b.rec), f(b.kl), h1, d1, h2, d2
 
     def finish(self, w: float, F0, F1, xb, rec, kl, h1, d1, h2, d2) -> ERResult:
