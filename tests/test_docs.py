@@ -42,6 +42,19 @@ def test_a_missing_benchmark_file_is_one_line(tmp_path):
         docgen.stale([page], tmp_path)
 
 
+def test_kernel_table_sets_before_beside_after(tmp_path):
+    bench = tmp_path / "benchmarks"
+    (bench / docgen.BEFORE_KERNEL).mkdir(parents=True)
+    for d, fast, x in ((bench / docgen.BEFORE_KERNEL, {"fast_ms": 0.4}, 6.0), (bench, {"fast_ms": 0.2, "fast_float64_ms": 0.3}, 8.0)):
+        (d / "pvrnn.json").write_text(json.dumps({"pvrnn": fast}))
+        (d / "loop.json").write_text(json.dumps({"loop": {"x_real_time": x}}))
+    rows = {line.split(" | ")[0].lstrip("| "): line for line in docgen.kernel_table(bench).splitlines()}
+    assert rows["ER iteration, float64 (ms)"].endswith("| 0.4 | 0.3 | 0.75 |")
+    assert rows["ER iteration, float32 (ms; target <= 0.21)"].endswith("| - | 0.2 | - |")
+    assert rows["one Task 1 episode, float64 (x real time)"].endswith("| 6 | 8 | 1.33 |")
+    assert rows["training epoch, full BPTT (s; target <= 0.23)"].endswith("| - | - | - |")
+
+
 def test_every_benchmark_table_has_its_file():
     for path in docgen.doc_files():
         for m in docgen.BLOCK.finditer(path.read_text()):

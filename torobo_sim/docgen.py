@@ -16,7 +16,12 @@ Blocks:
 - ``task-fields``: the fields of a task file's value sections and ``--set``, their types,
   defaults and ranges (``env.protocol.SECTIONS``, the tables ``torobo_sim.checks`` validates by);
 - ``bench-SUITE``: a benchmark's figures, from ``docs/benchmarks/SUITE.json`` (the output of
-  ``torobo-sim bench SUITE --json docs/benchmarks/SUITE.json``).
+  ``torobo-sim bench SUITE --json docs/benchmarks/SUITE.json``);
+- ``kernel-before-after``: the ER kernel's figures (``KERNEL_ROWS``) from ``docs/benchmarks/``
+  beside those of the code before the float32 kernel, ``docs/benchmarks/before-kernel/``, both
+  from one run on one machine;
+- ``agreement-NAME``: the table of a ``torobo-sim compare ... --json docs/precision/NAME.json``
+  result (``analysis.agreement.table_lines``).
 
 Imports neither torch nor mujoco (the CLI table is read from the command modules' source),
 except that the ``task-fields`` block imports the modules that hold the tables.
@@ -32,6 +37,27 @@ from torobo_sim import paths
 from torobo_sim.errors import UserError
 
 BENCH_DIR = paths.ROOT / "docs" / "benchmarks"
+PRECISION_DIR = paths.ROOT / "docs" / "precision"
+BEFORE_KERNEL = "before-kernel"  # under BENCH_DIR: the same suites run on the code before the float32 kernel
+# (figure, suite, key before, key after): before the change the fast path was float64 only, so
+# its batched and lockstep figures are float64; after, they are float32 (``fast_precision``)
+KERNEL_ROWS = (
+    ("ER iteration, float64 (ms)", "pvrnn", "fast_ms", "fast_float64_ms"),
+    ("ER iteration, float32 (ms; target <= 0.21)", "pvrnn", None, "fast_ms"),
+    ("ER step, 30 iterations, float64 (ms)", "pvrnn", "er_step_ms", "er_step_ms"),
+    ("ER step, 30 iterations, float32 (ms)", "pvrnn", None, "er_step_float32_ms"),
+    ("4 models one step each, float64 (ms)", "pvrnn", "four_models_step_ms", "four_models_step_ms"),
+    ("batched ER step B = 4 over B = 1 (after: float32; target <= 2)", "pvrnn", "batched_ratio_to_1.4",
+     "batched_ratio_to_1.4"),
+    ("batched ER step B = 8 over B = 1 (after: float32; target <= 3)", "pvrnn", "batched_ratio_to_1.8",
+     "batched_ratio_to_1.8"),
+    ("training epoch, TBPTT-100 (s)", "pvrnn", "train_epoch_default_s", "train_epoch_default_s"),
+    ("training epoch, full BPTT (s; target <= 0.23)", "pvrnn", "train_epoch_full_bptt_s", "train_epoch_full_bptt_s"),
+    ("one Task 1 episode, float64 (x real time)", "loop", "x_real_time", "x_real_time"),
+    ("one Task 1 episode, float32 (x real time; target >= 15)", "loop", None, "x_real_time_float32"),
+    ("4 episodes in lockstep, each (after: float32; x real time; target >= 8)", "loop", "lockstep4_x_real_time",
+     "lockstep4_x_real_time"),
+)
 BLOCK = re.compile(r"(<!-- generated: (?P<name>[\w-]+) -->\n)(?P<body>.*?)(<!-- end generated: (?P=name) -->)",
                    re.S)
 
@@ -133,8 +159,8 @@ def _leaves(data, prefix=""):
             yield name, value
 
 
-def bench_table(suite: str, bench_dir: Path = BENCH_DIR) -> str:
-    """One benchmark's figures: every scalar of its ``--json`` output, key by key."""
+def _bench(suite: str, bench_dir: Path) -> dict:
+    """The figures of ``bench_dir/SUITE.json`` (a suite's ``--json`` output)."""
     path = bench_dir / f"{suite}.json"
     try:
         data = json.loads(path.read_text())
@@ -144,21 +170,61 @@ def bench_table(suite: str, bench_dir: Path = BENCH_DIR) -> str:
         raise UserError(f"{path}: not JSON ({e})") from None
     if not isinstance(data, dict) or suite not in data or not isinstance(data[suite], dict):
         raise UserError(f"{path}: expected the JSON output of benchmark suite {suite!r} (a top-level key {suite!r})")
-    rows = [(f"`{key}`", _num(value)) for key, value in _leaves(data[suite])]
+    return data[suite]
+
+
+def bench_table(suite: str, bench_dir: Path = BENCH_DIR) -> str:
+    """One benchmark's figures: every scalar of its ``--json`` output, key by key."""
+    rows = [(f"`{key}`", _num(value)) for key, value in _leaves(_bench(suite, bench_dir))]
     return (f"From [`docs/benchmarks/{suite}.json`](benchmarks/{suite}.json):\n\n"
             + _table(("figure", "value"), rows))
+
+
+def kernel_table(bench_dir: Path = BENCH_DIR) -> str:
+    """``KERNEL_ROWS`` before (``bench_dir/BEFORE_KERNEL``) and after (``bench_dir``)."""
+    sides = [{suite: dict(_leaves(_bench(suite, d))) for suite in ("pvrnn", "loop")}
+             for d in (bench_dir / BEFORE_KERNEL, bench_dir)]
+    rows = []
+    for label, suite, kb, ka in KERNEL_ROWS:
+        vb = sides[0][suite].get(kb) if kb else None
+        va = sides[1][suite].get(ka)
+        ratio = va / vb if isinstance(va, (int, float)) and isinstance(vb, (int, float)) and vb else None
+        rows.append((label, "-" if vb is None else _num(vb), "-" if va is None else _num(va),
+                     "-" if ratio is None else f"{ratio:.2f}"))
+    return (f"From `docs/benchmarks/{{pvrnn,loop}}.json` (after) and `docs/benchmarks/{BEFORE_KERNEL}/` (before):\n\n"
+            + _table(("figure", "before", "after", "after / before"), rows))
+
+
+def agreement_table(name: str, folder: Path = PRECISION_DIR) -> str:
+    """The table of the ``compare`` result ``folder/NAME.json`` and its verdict."""
+    from torobo_sim.analysis.agreement import table_lines
+
+    path = folder / f"{name}.json"
+    try:
+        res = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise UserError(f"{path}: no such comparison (the JSON that torobo-sim compare writes)") from None
+    except json.JSONDecodeError as e:
+        raise UserError(f"{path}: not JSON ({e})") from None
+    verdict = "agree" if res["agrees"] else "do not agree"
+    return (f"From `docs/precision/{name}.json` (`torobo-sim compare {res['runs_a']} {res['runs_b']}`): "
+            f"{res['pairs']} paired runs, {len(res['models'])} models; A is `{res['runs_a']}`, B `{res['runs_b']}`; "
+            f"the effect's CI is above 0 in A: {'yes' if res['effect_in_a'] else 'no'}, in B: "
+            f"{'yes' if res['effect_in_b'] else 'no'}; the two sets **{verdict}**.\n\n" + "\n".join(table_lines(res)) + "\n")
 
 
 def render(name: str, bench_dir: Path = BENCH_DIR) -> str:
     """The body of block ``name``."""
     fixed = {"commands": commands_table, "command-usage": command_usage, "step-fields": step_fields_table, "states-fields": states_fields_table,
-             "task-fields": task_fields_table}
+             "task-fields": task_fields_table, "kernel-before-after": lambda: kernel_table(bench_dir)}
     if name in fixed:
         return fixed[name]()
     if name.startswith("bench-"):
         return bench_table(name[len("bench-"):], bench_dir)
+    if name.startswith("agreement-"):
+        return agreement_table(name[len("agreement-"):])
     raise UserError(f"unknown generated block {name!r}: expected commands, command-usage, step-fields, states-fields, "
-                    "task-fields or bench-SUITE")
+                    "task-fields, kernel-before-after, agreement-NAME or bench-SUITE")
 
 
 def regenerate(text: str, where: str = "", bench_dir: Path = BENCH_DIR) -> str:

@@ -44,7 +44,7 @@ def pair_runs(runs_a: list, runs_b: list, paired_only: bool = False) -> tuple[li
     if missing and not paired_only:
         k = missing[0]
         raise UserError(f"{len(missing)} run(s) without a partner in the other set, e.g. task {k[0]}, model {k[1]}, "
-                        f"policy {k[2]}, seed {k[3]} (--paired-only leaves them out)")
+                        f"policy {k[2]}, seed {k[3]}")
     pairs = [(a[k], b[k]) for k in a if k in b]
     if not pairs:
         raise UserError("no run of one set has a partner (same task, model, policy and seed) in the other")
