@@ -42,6 +42,7 @@ BEFORE_KERNEL = "before-kernel"  # under BENCH_DIR: the same suites run on the c
 # (figure, suite, key before, key after): before the change the fast path was float64 only, so
 # its batched and lockstep figures are float64; after, they are float32 (``fast_precision``)
 KERNEL_ROWS = (
+    ("ER iteration, the fast path (ms; before float64, after float32)", "pvrnn", "fast_ms", "fast_ms"),
     ("ER iteration, float64 (ms)", "pvrnn", "fast_ms", "fast_float64_ms"),
     ("ER iteration, float32 (ms; target <= 0.21)", "pvrnn", None, "fast_ms"),
     ("ER step, 30 iterations, float64 (ms)", "pvrnn", "er_step_ms", "er_step_ms"),
