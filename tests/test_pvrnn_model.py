@@ -164,3 +164,47 @@ def test_train_command_resumes_and_writes_card(tmp_path):
         assert meta["data_hash"] == card["data_hash"] and meta["epochs"] == 3
     finally:
         state.unlink(missing_ok=True)
+
+
+@pytest.mark.parametrize("dtype,tol", [(torch.float64, 1e-12), (torch.float32, 1e-5)])
+def test_numba_recurrence_matches_the_torch_loop(dtype, tol):
+    """fast_bptt.fused_recurrence against _fused_updates' torch loop: the states and the
+    gradients of a loss on every step's d and the final state, w.r.t. the weights, z and the
+    state before."""
+    from torobo_sim.pvrnn.fast_bptt import fused_recurrence
+
+    m = M.init_weights(M.PVRNN(), 3).to(dtype)
+    g = torch.Generator().manual_seed(0)
+    B, T = 3, 40
+    z = [torch.randn(B, T, 2, generator=g, dtype=dtype, requires_grad=True),
+         torch.randn(B, T, 4, generator=g, dtype=dtype, requires_grad=True)]
+    st = M.State([torch.randn(B, 60, generator=g, dtype=dtype, requires_grad=True), torch.randn(B, 30, generator=g, dtype=dtype, requires_grad=True)],
+                 [torch.tanh(torch.randn(B, 60, generator=g, dtype=dtype)).requires_grad_(), torch.tanh(torch.randn(B, 30, generator=g, dtype=dtype)).requires_grad_()])
+    out = {}
+    for name, rec in (("torch", None), ("numba", fused_recurrence)):
+        m.zero_grad()
+        for v in z + st.h + st.d:
+            v.grad = None
+        (d1, d2), fin = m._fused_updates(st, z, rec)
+        ((d1 ** 2).sum() + (0.3 * d2).sum() + (fin.h[0] ** 2).sum() + fin.d[1].sum()).backward()
+        out[name] = [d1.detach(), d2.detach(), fin.h[1].detach()] + [p.grad.clone() for p in m.parameters() if p.grad is not None] \
+            + [v.grad.clone() for v in z + st.h + st.d]
+    assert len(out["torch"]) == len(out["numba"]) > 10
+    for a, b in zip(out["numba"], out["torch"]):
+        assert float((a - b).abs().max()) <= tol * float(b.abs().max())
+
+
+def test_full_bptt_trains_through_the_numba_recurrence():
+    from torobo_sim.pvrnn.fast_bptt import fused_recurrence
+    from torobo_sim.pvrnn.train import Trainer
+
+    x = np.stack([np.tile(np.sin(np.linspace(0, 2 * np.pi, 20, endpoint=False))[:, None] * [0.5, 0.3, -0.5, 0.2], (3, 1))])
+    x = x.astype(np.float32)
+    mask = np.ones(x.shape[:2], np.float32)
+    fast, ref = Trainer(x, mask, seed=0, chunk_len=None), Trainer(x, mask, seed=0, chunk_len=None)
+    assert fast.recurrence is fused_recurrence and Trainer(x, mask, seed=0, chunk_len=20).recurrence is None
+    ref.recurrence = None
+    losses = [(fast.train_epoch().loss, ref.train_epoch().loss) for _ in range(20)]
+    assert losses[-1][0] < losses[0][0]
+    for a, b in losses:
+        assert a == pytest.approx(b, rel=1e-4)

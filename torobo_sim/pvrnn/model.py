@@ -168,12 +168,14 @@ class PVRNN(nn.Module):
                               self.w_zd[1], [(self.w_bottom_up, state.d[0])])
         return State([h1, h2], [d1, d2])
 
-    def _fused_updates(self, state: State, z: list):
+    def _fused_updates(self, state: State, z: list, recurrence=None):
         """``state_update`` of both layers for all T steps, with the two layers' weights fused
         into one matrix so each step is one matmul (same equation, same previous-step inputs):
 
             [u^1_t | u^2_t] = [d^1_{t-1} | d^2_{t-1}] @ [[W11, W21], [W12, W22]]^T + [W^{11}_zd z^1_t + b^1 | W^{22}_zd z^2_t + b^2]
             h_t = (1 - 1/tau) h_{t-1} + u_t / tau,   d_t = tanh(h_t)
+        ``recurrence(zin, Wt, leak, h, d) -> (d of every step, last h)`` replaces the loop below
+        (``fast_bptt.fused_recurrence`` in full-BPTT training).
         Returns ([d^1 (B, T, D1), d^2 (B, T, D2)], final State)."""
         D1, D2 = self.config.d_sizes
         tau = torch.cat([torch.full((D1,), self.config.taus[0]), torch.full((D2,), self.config.taus[1])]).to(z[0].dtype)
@@ -184,16 +186,20 @@ class PVRNN(nn.Module):
         Wt = (W / tau[:, None]).t()
         leak = 1.0 - 1.0 / tau
         h = torch.cat(state.h, -1); d = torch.cat(state.d, -1)
-        ds = []
-        for zin_t in zin.transpose(0, 1).unbind(0):  # unbind: cheap backward (no per-step zero fill)
-            h = torch.addmm(zin_t, d, Wt) + leak * h
-            d = torch.tanh(h)
-            ds.append(d)
-        dall = torch.stack(ds, 1)
+        if recurrence is not None:
+            dall, h = recurrence(zin, Wt, leak, h, d)
+            d = dall[:, -1]
+        else:
+            ds = []
+            for zin_t in zin.transpose(0, 1).unbind(0):  # unbind: cheap backward (no per-step zero fill)
+                h = torch.addmm(zin_t, d, Wt) + leak * h
+                d = torch.tanh(h)
+                ds.append(d)
+            dall = torch.stack(ds, 1)
         return [dall[..., :D1], dall[..., D1:]], State([h[:, :D1], h[:, D1:]], [d[:, :D1], d[:, D1:]])
 
     def forward(self, a_mu: list, a_sigma: list, eps: list | None = None, state0: State | None = None,
-                t0: torch.Tensor | bool = True):
+                t0: torch.Tensor | bool = True, recurrence=None):
         """Posterior pass over T steps.
 
         a_mu, a_sigma, eps: per layer, tensors (B, T, z_l) (eps None = zeros: z = mu_q).
@@ -213,7 +219,7 @@ class PVRNN(nn.Module):
         post = [posterior(a_mu[l], a_sigma[l]) for l in range(2)]
         z = [sample_z(m, s, eps[l] if eps is not None else torch.zeros_like(m)) for l, (m, s) in enumerate(post)]
         d_prev = [state.d[0], state.d[1]]
-        d, state = self._fused_updates(state, z)
+        d, state = self._fused_updates(state, z, recurrence)
         mu_p, sigma_p, kls = [], [], []
         for l in range(2):
             prev = torch.cat([d_prev[l][:, None], d[l][:, :-1]], 1)  # d^l_{t-1} for t = 0..T-1

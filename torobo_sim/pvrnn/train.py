@@ -29,6 +29,7 @@ import torch
 from torobo_sim.errors import OutputExists, UserError
 from torobo_sim.paths import MODELS_DIR, ROOT
 from torobo_sim.pvrnn.model import PVRNN, PVRNNConfig, State, free_energy, init_weights, reconstruction_error
+from torobo_sim.pvrnn.fast_bptt import fused_recurrence
 
 W_TRAIN = (0.01, 0.01)
 LR = 1e-3
@@ -115,6 +116,10 @@ class Trainer:
         self.t0 = torch.tensor([k == 0 for _ in range(N) for k in range(self.K)])
         self.opt = torch.optim.Adam(list(self.model.parameters()) + self.a_mu + self.a_sigma, lr=lr)
         self.gen = torch.Generator().manual_seed(self.seed + 1_000_003)
+        # Full BPTT runs the state recurrence in numba (fast_bptt: thousands of steps of tiny
+        # torch calls otherwise); the chunked schedules keep the torch loop, with which the
+        # shipped models were trained.
+        self.recurrence = fused_recurrence if chunk_len is None else None
         self.epoch = 0
         self.history: list[dict] = []
 
@@ -125,7 +130,7 @@ class Trainer:
         B = self.N * self.K
         eps = [torch.randn(B, self.L, z, generator=self.gen) for z in self.model.config.z_sizes]
         out = self.model([self._chunks(a) for a in self.a_mu], [self._chunks(a) for a in self.a_sigma],
-                         eps, state0=self.carry, t0=self.t0)
+                         eps, state0=self.carry, t0=self.t0, recurrence=self.recurrence)
         recon = reconstruction_error(self.x, out["x_bar"])
         F = free_energy(recon, out["kl"], self.w, self.mask)
         self.opt.zero_grad(set_to_none=True)
