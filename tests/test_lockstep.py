@@ -58,14 +58,18 @@ def test_batched_er_equals_each_er_alone(precision):
                 (y.recon_error_avg, y.recon_error_avg_pre, y.free_energy_before, y.free_energy_after)
 
 
-def test_lockstep_logs_equal_solo_logs(tmp_path):
+@pytest.mark.parametrize("precision", ["float64", "float32"])
+def test_lockstep_logs_equal_solo_logs(tmp_path, precision):
     """Two models, two seeds, two policies, through the first free block into an interaction."""
     runs = [(MODELS[0], 3, "adaptive"), (MODELS[1], 4, "fixed-low")]
+    ov = None if precision == "float64" else {"inference.precision": precision}  # float64: the default path
     res = run_lockstep("task1", [m for m, _, _ in runs], [s for _, s, _ in runs],
-                       [tmp_path / f"lock{b}.mcap" for b in range(2)], policy=[p for _, _, p in runs], steps=130)
+                       [tmp_path / f"lock{b}.mcap" for b in range(2)], policy=[p for _, _, p in runs], steps=130,
+                       overrides=ov)
     assert [r.steps for r in res] == [130, 130]
     for b, (m, seed, policy) in enumerate(runs):
-        solo = run_episode("task1", m, policy=policy, seed=seed, steps=130, out_path=tmp_path / f"solo{b}.mcap")
+        solo = run_episode("task1", m, policy=policy, seed=seed, steps=130, out_path=tmp_path / f"solo{b}.mcap",
+                           overrides=ov)
         (msgs_l, meta_l), (msgs_s, meta_s) = _messages(tmp_path / f"lock{b}.mcap"), _messages(solo.path)
         assert len(msgs_s) > 130 and msgs_l == msgs_s and meta_l == meta_s
         assert res[b].switches == solo.switches
