@@ -84,15 +84,20 @@ def test_float32_path_agrees_with_autograd_within_tolerance(which):
                 assert np.abs(g1 - g2).max() > 0  # float32 really ran
 
 
-def test_float32_er_follows_float64_er_and_hands_on_float64():
+def _side_by_side(a: dict, b: dict, steps: int = 20) -> list:
+    """Two ERs of the shipped model (window 15, 4 iterations; ``a``, ``b``: their other
+    settings) on the same observations: [(result a, result b)] per step; the window grows to
+    15, then slides."""
     model, _ = load_model(SHIPPED)
     x = P.render_cycles(["A", "B", "C"])
-    e64 = ErrorRegression(model, window=15, iterations=4, precision="float64")
-    e32 = ErrorRegression(model, window=15, iterations=4, precision="float32")
-    for t in range(20):  # grows to 15, then slides
-        r64, r32 = e64.step(x[t], 1.0), e32.step(x[t], 1.0)
-        if t == 0:  # one step: rounding only
-            np.testing.assert_allclose(r32.prediction, r64.prediction, atol=1e-6)
+    ea, eb = (ErrorRegression(model, window=15, iterations=4, **kw) for kw in (a, b))
+    return [(ea.step(x[t], 1.0), eb.step(x[t], 1.0)) for t in range(steps)]
+
+
+def test_float32_er_follows_float64_er_and_hands_on_float64():
+    res = _side_by_side({"precision": "float32"}, {"precision": "float64"})
+    np.testing.assert_allclose(res[0][0].prediction, res[0][1].prediction, atol=1e-6)  # one step: rounding only
+    r32, r64 = res[-1]
     for f in ("prediction", "recon_window", "kl", "d_l1", "d_l2"):
         assert getattr(r32, f).dtype == np.float64
     # Adam's first steps move each A by ~lr along its gradient's sign, so near-zero gradients
@@ -118,12 +123,7 @@ def test_fast_gradient_is_a_gradient():
 
 
 def test_er_backends_agree_for_a_few_steps():
-    model, _ = load_model(SHIPPED)
-    x = P.render_cycles(["A", "B", "C"])
-    e1 = ErrorRegression(model, window=15, iterations=4, backend="fast")
-    e2 = ErrorRegression(model, window=15, iterations=4, backend="reference")
-    for t in range(20):  # grows to 15, then slides
-        r1, r2 = e1.step(x[t], 1.0), e2.step(x[t], 1.0)
+    r1, r2 = _side_by_side({"backend": "fast"}, {"backend": "reference"})[-1]
     assert r1.free_energy_after == pytest.approx(r2.free_energy_after, rel=1e-5)
     np.testing.assert_allclose(r1.prediction, r2.prediction, atol=1e-5)
     np.testing.assert_allclose(r1.d_l1, r2.d_l1, atol=1e-5)

@@ -160,15 +160,21 @@ def _leaves(data, prefix=""):
             yield name, value
 
 
+def _read_json(path: Path, what: str):
+    """A generated block's JSON source; a one-line UserError naming ``path`` (and ``what`` it
+    should be) if it is missing or not JSON."""
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise UserError(f"{path}: no such {what}") from None
+    except json.JSONDecodeError as e:
+        raise UserError(f"{path}: not JSON ({e})") from None
+
+
 def _bench(suite: str, bench_dir: Path) -> dict:
     """The figures of ``bench_dir/SUITE.json`` (a suite's ``--json`` output)."""
     path = bench_dir / f"{suite}.json"
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise UserError(f"{path}: no such benchmark file (the JSON output of benchmark suite {suite!r})") from None
-    except json.JSONDecodeError as e:
-        raise UserError(f"{path}: not JSON ({e})") from None
+    data = _read_json(path, f"benchmark file (the JSON output of benchmark suite {suite!r})")
     if not isinstance(data, dict) or suite not in data or not isinstance(data[suite], dict):
         raise UserError(f"{path}: expected the JSON output of benchmark suite {suite!r} (a top-level key {suite!r})")
     return data[suite]
@@ -200,13 +206,7 @@ def agreement_table(name: str, folder: Path = PRECISION_DIR) -> str:
     """The table of the ``compare`` result ``folder/NAME.json`` and its verdict."""
     from torobo_sim.analysis.agreement import table_lines
 
-    path = folder / f"{name}.json"
-    try:
-        res = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise UserError(f"{path}: no such comparison (the JSON that torobo-sim compare writes)") from None
-    except json.JSONDecodeError as e:
-        raise UserError(f"{path}: not JSON ({e})") from None
+    res = _read_json(folder / f"{name}.json", "comparison (the JSON that torobo-sim compare writes)")
     verdict = "agree" if res["agrees"] else "do not agree"
     return (f"From `docs/precision/{name}.json` (`torobo-sim compare {res['runs_a']} {res['runs_b']}`): "
             f"{res['pairs']} paired runs, {len(res['models'])} models; A is `{res['runs_a']}`, B `{res['runs_b']}`; "
