@@ -1,5 +1,7 @@
 """Fast error-regression kernels: numba, hand-written forward and reverse-mode backward over a
-window, gradients w.r.t. the window's A only (weights frozen), float64, preallocated buffers.
+window, gradients w.r.t. the window's A only (weights frozen), preallocated buffers; generic in
+the float type: float64 (the reference numerics) or float32 (``Weights.from_model(model, dtype)``,
+docs/fast_path.md, "float32"), every constant taken in the type of the arrays it meets.
 
 The maths is exactly ``model.py``: the same equations with the same operations in the same
 order, so the two agree to rounding (``tests/test_pvrnn_fast.py`` checks loss and gradients
