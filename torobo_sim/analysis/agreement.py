@@ -35,15 +35,19 @@ def run_metrics(run) -> dict:
     return m
 
 
+class Unpaired(UserError):
+    """Runs of one set without a partner in the other."""
+
+
 def pair_runs(runs_a: list, runs_b: list, paired_only: bool = False) -> tuple[list[tuple], int]:
     """([(run in A, run in B)] paired by ``Run.key`` (task, model, policy, seed), in A's order;
-    the number of runs left without a partner). Unpaired runs are a one-line UserError unless
+    the number of runs left without a partner). Unpaired runs are a one-line ``Unpaired`` unless
     ``paired_only`` (then they are left out and counted)."""
     a, b = {r.key: r for r in runs_a}, {r.key: r for r in runs_b}
     missing = [k for k in a if k not in b] + [k for k in b if k not in a]
     if missing and not paired_only:
         k = missing[0]
-        raise UserError(f"{len(missing)} run(s) without a partner in the other set, e.g. task {k[0]}, model {k[1]}, "
+        raise Unpaired(f"{len(missing)} run(s) without a partner in the other set, e.g. task {k[0]}, model {k[1]}, "
                         f"policy {k[2]}, seed {k[3]}")
     pairs = [(a[k], b[k]) for k in a if k in b]
     if not pairs:

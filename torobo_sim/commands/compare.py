@@ -16,19 +16,16 @@ def configure(p):
 def run(args):
     from pathlib import Path
 
-    from torobo_sim.analysis.agreement import agreement, table_lines
+    from torobo_sim.analysis.agreement import Unpaired, agreement, table_lines
     from torobo_sim.analysis.inputs import load_runs
-    from torobo_sim.fileio import check_output_path, write_json
-
     from torobo_sim.errors import UserError
+    from torobo_sim.fileio import check_output_path, write_json
 
     out = None if args.json is None else check_output_path(Path(args.json), args.force)
     try:
         res = agreement(load_runs([args.runs_a], states=False), load_runs([args.runs_b], states=False), args.paired_only)
-    except UserError as e:
-        if "without a partner" in str(e):
-            raise UserError(f"{e} (--paired-only leaves them out)") from None
-        raise
+    except Unpaired as e:
+        raise UserError(f"{e} (--paired-only leaves them out)") from None
     res.update(runs_a=args.runs_a, runs_b=args.runs_b)
     print(f"{res['pairs']} paired runs, {len(res['models'])} models (replicates)"
           + (f"; {res['unpaired']} unpaired left out" if res["unpaired"] else ""))

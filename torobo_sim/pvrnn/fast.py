@@ -58,7 +58,7 @@ def _padded(M: np.ndarray) -> np.ndarray:
 
 
 class Layer(NamedTuple):
-    """One layer's frozen weights in the fast path's layout (float64, contiguous)."""
+    """One layer's frozen weights in the fast path's layout (float64 or float32, contiguous)."""
 
     W: np.ndarray   # (D, D + Z + D_other) drive from [d_{t-1} | z_t | d^other_{t-1}]: w_dd | w_zd | w_top_down (w_bottom_up)
     WT: np.ndarray  # W transposed, its columns padded with zeros to a multiple of PAD (the kernels' layout)
@@ -172,6 +172,13 @@ def make_window(a, eps, x, state0, t0, w, dtype=np.float64) -> Window:
     c = lambda v: np.ascontiguousarray(v, dtype=dtype)  # noqa: E731
     s = [c(v) for v in state0]
     return Window(c(a), c(eps), c(x), len(x), tuple(s[0::2]), tuple(s[1::2]), bool(t0), tuple(dtype(v) for v in w))
+
+
+def _hand_back(a, win: Window) -> None:
+    """The optimised A into the caller's ``a`` where the window worked on a copy of it (another
+    dtype); in float64 the window's A is ``a`` itself, updated in place already."""
+    if win.a is not a:
+        a[:] = win.a
 
 
 # ---------------------------------------------------------------- helpers
@@ -629,8 +636,7 @@ class FastWindow:
         ``rec0``, the first pass's reconstruction errors."""
         win = self.window(a, eps, x, state0, t0, w)
         F = _optimise(self.fw, self.buf, win, int(iterations), float(lr))
-        if win.a is not a:
-            a[:] = win.a
+        _hand_back(a, win)
         return F
 
 
@@ -659,6 +665,5 @@ def optimise_batch(windows: list, problems: list, iterations: int, lrs) -> np.nd
     _optimise_batch(tuple(fw.fw for fw in windows), tuple(fw.buf for fw in windows), wins, int(iterations),
                     np.asarray(lrs, dtype=np.float64), F)
     for p, win in zip(problems, wins):
-        if win.a is not p[0]:  # a float32 copy
-            p[0][:] = win.a
+        _hand_back(p[0], win)
     return F

@@ -250,14 +250,15 @@ class ErrorRegression:
     def fast_outputs(self, F0, F1):
         """(F0, F1, x_bar, rec, kl, h1, d1, h2, d2) of the fast path's final pass."""
         T, b = self.T, self.fast.buf
-        f = lambda v: v[:T].astype(np.float64)  # noqa: E731 - a copy (in float64 whatever the precision)
-        (h1, d1), (h2, d2) = ((f(lb.h[:, :lw.b.shape[0]]), f(lb.d[:, :lw.b.shape[0]]))
+        copy = lambda v: np.array(v[:T], dtype=np.float64)  # noqa: E731 - handed on in the results
+        view = lambda v: np.asarray(v[:T], dtype=np.float64)  # noqa: E731 - read by finish (float32: converted)
+        (h1, d1), (h2, d2) = ((view(lb.h[:, :lw.b.shape[0]]), view(lb.d[:, :lw.b.shape[0]]))
                               for lb, lw in zip(b.layers, self.fast.fw.layers))
-        return F0, F1, f(b.xb), f(b.rec), f(b.kl), h1, d1, h2, d2
+        return F0, F1, copy(b.xb), copy(b.rec), copy(b.kl), h1, d1, h2, d2
 
     def finish(self, w: float, F0, F1, xb, rec, kl, h1, d1, h2, d2) -> ERResult:
         """Steps 4-5 after the iterations: the carried states, the prior's prediction, the result."""
-        e_r_pre = self._e_r_pre if self.fast is None else float(self.fast.buf.rec0[:self.T].astype(np.float64).mean())
+        e_r_pre = self._e_r_pre if self.fast is None else float(np.asarray(self.fast.buf.rec0[:self.T], dtype=np.float64).mean())
         T = self.T
         self.first_state = (h1[0].copy(), d1[0].copy(), h2[0].copy(), d2[0].copy())
         self.last_state = (h1[T - 1].copy(), d1[T - 1].copy(), h2[T - 1].copy(), d2[T - 1].copy())
