@@ -37,7 +37,7 @@ import numpy as np
 
 from torobo_sim.checks import Field, check_section
 from torobo_sim.errors import UserError
-from torobo_sim import policies
+from torobo_sim import regime as regimes
 from torobo_sim.policies import POLICIES
 
 ER_SIGNALS = ("refit", "online")
@@ -146,8 +146,9 @@ def graded_meta_prior(e_r: float, p: RegulationParams) -> float:
 
 
 def regime_threshold(p: RegulationParams) -> float:
-    """The w that separates the high-w from the low-w regime (``policies.regime_threshold``)."""
-    return policies.regime_threshold(p.w_high, p.w_low)
+    """``torobo_sim.regime.threshold`` of these settings (kept for gym.meta_prior_env until it
+    calls ``torobo_sim.regime`` itself)."""
+    return regimes.threshold(p.w_high, p.w_low)
 
 
 def trend_signal(e_r: float, e_r_past: float, p: RegulationParams) -> float:
@@ -225,7 +226,7 @@ class MetaPriorRegulator:
 
     @property
     def regime(self) -> str:
-        return "high" if self.high else "low"
+        return regimes.name(self.high)
 
     def update(self, e_r: float, recon_error: float | None = None) -> float:
         """Sample the transition from E_r(t) (``e_r``, the re-fitted window mean) or, with
@@ -258,7 +259,7 @@ class MetaPriorRegulator:
         elif self.policy == "graded":
             self._log_w = graded_log_meta_prior(e_r, self.params)
             self._w = meta_prior_from_log(self._log_w, self.params)
-            self.high = self._w >= regime_threshold(self.params)
+            self.high = regimes.is_high(self._w, self.params.w_high, self.params.w_low)
             self.p_switch = float(self.high != was_high)
         if self.high != was_high:
             self.dwell = 0
