@@ -14,6 +14,13 @@ one-line error naming the first. Outputs are regular files: an existing device n
 socket at the path is refused even with ``force``. A full disk (ENOSPC, EDQUOT, EFBIG) while
 writing is a one-line ``UserError`` naming the file (``disk_errors``), and the temp file is
 removed.
+
+Shared folders (docs/robustness.md, "Security"): lock files are opened with ``O_NOFOLLOW |
+O_CLOEXEC`` and refused when they are a symlink or not a regular file, so a link planted at
+``PATH.lock`` is never followed; names too long for the temp files and locks beside them, and an
+immutable or append-only target under ``force``, are refused before any work
+(``check_output_path``); an output path equal to one of the command's inputs is refused
+(``refuse_same``).
 """
 
 from __future__ import annotations
@@ -39,13 +46,90 @@ def check_output_path(path: str | os.PathLike, force: bool = False) -> Path:
         raise UserError(f"{path}: is a folder, expected a file path")
     if path.exists() and not path.is_file():
         raise UserError(f"{path}: not a regular file (a device, FIFO or socket); outputs must be regular files")
+    check_name_length(path)
     holder = lock_holder(path)
     if holder is not None:
         raise UserError(f"{path}: being written by another process ({holder})")
     if path.exists() and not force:
         raise OutputExists(f"{path}: output file exists")
+    if path.exists():
+        check_replaceable(path)
     check_writable_folder(path.parent)
     return path
+
+
+# The longest output file name (bytes): the file system allows 255, and the names beside an
+# output (``.NAME.<random>.tmp``, ``NAME.<token>.partial``, ``NAME.lock``,
+# ``NAME.interrupted.mcap``) add up to 24 bytes. The longest whole path: PATH_MAX (4096) less
+# the same margin.
+MAX_NAME_BYTES = 255 - 24
+MAX_PATH_BYTES = 4096 - 64
+
+
+def check_name_length(path: str | os.PathLike) -> Path:
+    """UserError if ``path``'s file name (or the whole path) is too long for the temp files
+    and the lock written beside it (``MAX_NAME_BYTES``, ``MAX_PATH_BYTES``)."""
+    path = Path(path)
+    name = len(os.fsencode(path.name))
+    if name > MAX_NAME_BYTES:
+        raise UserError(f"{str(path)[:60]}...: file name of {name} bytes, longer than {MAX_NAME_BYTES} "
+                        "(the temp file and the lock beside it need room)")
+    whole = len(os.fsencode(str(path.absolute())))
+    if whole > MAX_PATH_BYTES:
+        raise UserError(f"{str(path)[:60]}...: path of {whole} bytes, longer than {MAX_PATH_BYTES}")
+    return path
+
+
+# Linux inode flags (FS_IOC_GETFLAGS): a file with either cannot be replaced, even by root.
+_FS_IOC_GETFLAGS = 0x80086601
+_FS_IMMUTABLE_FL, _FS_APPEND_FL = 0x10, 0x20
+
+
+def check_replaceable(path: str | os.PathLike) -> None:
+    """UserError if the existing file ``path`` is immutable or append-only (``chattr +i/+a``):
+    ``os.replace`` onto it would fail only after all the work."""
+    import array
+
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC | os.O_NONBLOCK)
+    except OSError:
+        return  # unreadable: the rename decides (and says so in one line, ``commit``)
+    try:
+        buf = array.array("l", [0])
+        fcntl.ioctl(fd, _FS_IOC_GETFLAGS, buf, True)
+        flags = buf[0]
+    except OSError:  # a file system without inode flags
+        return
+    finally:
+        os.close(fd)
+    if flags & (_FS_IMMUTABLE_FL | _FS_APPEND_FL):
+        kind = "immutable" if flags & _FS_IMMUTABLE_FL else "append-only"
+        raise UserError(f"{path}: the file is {kind} (chattr); it cannot be replaced, even with force")
+
+
+def same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
+    """Do ``a`` and ``b`` name the same file (resolved paths, or one inode: hard links)?"""
+    a, b = Path(a), Path(b)
+    if a.resolve() == b.resolve():
+        return True
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+def refuse_same(out: str | os.PathLike | None, *inputs) -> None:
+    """UserError if the output ``out`` is one of the command's ``inputs``, or an output folder
+    that holds one of them: writing it would destroy the input, with or without force."""
+    if out is None:
+        return
+    for i in inputs:
+        if i is None:
+            continue
+        if same_file(out, i):
+            raise UserError(f"{out}: the output is the input {i}; choose another output path")
+        if Path(out).is_dir() and Path(i).resolve().is_relative_to(Path(out).resolve()):
+            raise UserError(f"{out}: the output folder holds the input {i}; choose another output folder")
 
 
 # errno values that mean "the disk (or the quota, or the file-size limit) is full".
@@ -73,9 +157,14 @@ def lock_holder(path: str | os.PathLike) -> str | None:
     """Who holds ``output_lock(path)`` now (the text its holder wrote), or None if nobody."""
     lp = lock_path(path)
     try:
-        fd = os.open(lp, os.O_RDONLY)
-    except OSError:
+        fd = os.open(lp, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC | os.O_NONBLOCK)
+    except OSError as e:
+        if e.errno == errno.ELOOP:  # a planted link: nobody of ours holds it
+            raise UserError(f"{lp}: lock file is a symlink; remove it") from None
         return None
+    if not _is_regular(fd):
+        os.close(fd)
+        raise UserError(f"{lp}: lock file is not a regular file; remove it")
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
@@ -107,7 +196,18 @@ class OutputLock:
 
     def acquire(self) -> "OutputLock":
         while True:
-            fd = os.open(self.file, os.O_RDWR | os.O_CREAT, 0o666 & ~_umask())
+            try:  # never follow a link planted at PATH.lock, never hand the fd to a child
+                fd = os.open(self.file, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC | os.O_NONBLOCK,
+                             0o666 & ~_umask())
+            except OSError as e:
+                if e.errno == errno.ELOOP:
+                    raise UserError(f"{self.file}: lock file is a symlink; remove it") from None
+                if e.errno == errno.ENAMETOOLONG:
+                    raise UserError(f"{self.file}: file name too long") from None
+                raise
+            if not _is_regular(fd):
+                os.close(fd)
+                raise UserError(f"{self.file}: lock file is not a regular file; remove it")
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
@@ -180,7 +280,10 @@ def sync_folder(folder: str | os.PathLike) -> None:
 def commit(tmp: str | os.PathLike, path: str | os.PathLike) -> None:
     """Move the finished, fsynced file ``tmp`` onto ``path`` (same folder) in one step
     (os.replace), then fsync the folder so that the new name is on the disk too."""
-    os.replace(tmp, path)
+    try:
+        os.replace(tmp, path)
+    except PermissionError as e:  # an immutable target, a sticky folder of another user
+        raise UserError(f"{path}: cannot be replaced ({os.strerror(e.errno).lower()})") from None
     sync_folder(Path(path).parent)
 
 
@@ -192,6 +295,7 @@ def atomic_path(path: str | os.PathLike, suffix: str = ".tmp"):
     path = Path(path)
     if path.exists() and not path.is_file():
         raise UserError(f"{path}: not a regular file (a device, FIFO or socket); outputs must be regular files")
+    check_name_length(path)
     with output_lock(path), disk_errors(path):
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
         os.close(fd)
@@ -214,6 +318,12 @@ def atomic_write(path: str | os.PathLike):
     is removed."""
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
         yield f
+
+
+def _is_regular(fd: int) -> bool:
+    import stat
+
+    return stat.S_ISREG(os.fstat(fd).st_mode)
 
 
 def _umask() -> int:

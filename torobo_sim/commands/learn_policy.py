@@ -34,7 +34,8 @@ def run(args):
 
     from torobo_sim.commands.run import parse_seeds
     from torobo_sim.env.protocol import load_protocol
-    from torobo_sim.fileio import check_output_path
+    from torobo_sim.errors import UserError
+    from torobo_sim.fileio import check_output_path, refuse_same
     from torobo_sim.runner import learn_policy as lp
     from torobo_sim.runner.closed_loop import resolve_task
     from torobo_sim.runner.experiment import find_models
@@ -43,11 +44,16 @@ def run(args):
     protocol = load_protocol(resolve_task(args.task))
     models = find_models(protocol, args.models)
     seeds = parse_seeds(args.train_seeds, lp.TRAIN_SEEDS)
+    refuse_same(out, resolve_task(args.task), *models)
+    if args.max_parallel is not None and args.max_parallel < 1:
+        raise UserError(f"--max-parallel {args.max_parallel}: expected a positive number of CPUs")
     cfg, base = lp.search_config(args.task, models, seeds, args.steps, args.budget, args.popsize, args.seed,
                                  args.lam, args.lambda_scale)
+    search = lp.PolicySearch(cfg, base, Path(f"{out}.ckpt"), None)
+    search.load()  # a damaged or foreign checkpoint is refused before Ray starts
     evaluate, started = lp.ray_evaluator(str(resolve_task(args.task)), models, seeds, cfg.steps,
                                          address=args.address, num_cpus=args.max_parallel)
-    search = lp.PolicySearch(cfg, base, Path(f"{out}.ckpt"), evaluate)
+    search.evaluate = evaluate
     try:
         with tqdm(total=cfg.budget, desc="candidates", unit="cand") as bar:
             search.run(progress=bar)

@@ -22,6 +22,34 @@ WEIGHT_DTYPES = (torch.float32, torch.float64)
 # The largest |weight| accepted: trained models stay within 10 (the shipped ones within 6);
 # beyond 1e3 the prior's log-sigma outputs overflow exp() and ER divides by zero.
 MAX_ABS_WEIGHT = 1e3
+# Bounds of a checkpoint's config, checked before the network is allocated (a 40 KB file may
+# claim any size): units per layer 1..MAX_UNITS (the shipped models: d 60/30, z 2/4), time
+# constants 1..MAX_TAU, out_dim exactly the 4 observed joints.
+MAX_UNITS = 1024
+MAX_TAU = 1e4
+OUT_DIM = 4
+
+
+def checked_config(path, config) -> PVRNNConfig:
+    """The checkpoint's config as a PVRNNConfig, every size inside its bound (``MAX_UNITS``,
+    ``MAX_TAU``, ``OUT_DIM``) before anything is allocated; one-line UserError otherwise."""
+    import math
+
+    if not isinstance(config, dict):
+        raise UserError(f"{path}: bad config in checkpoint: {str(config)[:60]!r}")
+    for key in ("d_sizes", "z_sizes"):
+        v = config.get(key)
+        if (not isinstance(v, (list, tuple)) or len(v) != 2
+                or not all(isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= MAX_UNITS for n in v)):
+            raise UserError(f"{path}: config {key} = {str(v)[:40]}: expected two integers in 1..{MAX_UNITS}")
+    taus = config.get("taus")
+    if (not isinstance(taus, (list, tuple)) or len(taus) != 2
+            or not all(isinstance(t, (int, float)) and not isinstance(t, bool) and math.isfinite(t) and 1 <= t <= MAX_TAU
+                       for t in taus)):
+        raise UserError(f"{path}: config taus = {str(taus)[:40]}: expected two numbers in 1..{MAX_TAU:g}")
+    if config.get("out_dim") != OUT_DIM or isinstance(config.get("out_dim"), bool):
+        raise UserError(f"{path}: config out_dim = {str(config.get('out_dim'))[:20]}: expected {OUT_DIM}")
+    return PVRNNConfig.from_dict(config)
 
 
 def atomic_write_bytes(path: Path, write) -> None:
@@ -65,10 +93,7 @@ def load_model(path, dtype=torch.float32) -> tuple[PVRNN, dict]:
     for key, kind in (("config", dict), ("state_dict", dict), ("meta", dict)):
         if key in ck and not isinstance(ck[key], kind):
             raise UserError(f"{path}: checkpoint field {key!r} = {str(ck[key])[:40]!r}: expected a table")
-    try:
-        config = PVRNNConfig.from_dict(ck["config"])
-    except Exception:  # noqa: BLE001
-        raise UserError(f"{path}: bad config in checkpoint: {ck.get('config')!r}") from None
+    config = checked_config(path, ck.get("config"))
     model = PVRNN(config)
     expected = model.state_dict()
     sd = ck["state_dict"]

@@ -176,6 +176,26 @@ class Trainer:
         self.epoch, self.history = int(s["epoch"]), list(s["history"])
 
 
+# The fields a training state must have (``Trainer.state_dict`` plus what ``train`` adds).
+STATE_FIELDS = ("model", "a_mu", "a_sigma", "opt", "carry_h", "carry_d", "gen", "epoch", "history", "seed", "L",
+                "data_hash")
+
+
+def load_train_state(path: Path) -> dict:
+    """A saved training state, read with ``weights_only=True``: tensors, numbers, strings,
+    lists and dicts only, never code (a crafted pickle's ``__reduce__`` is refused, not run);
+    one-line UserError on anything else."""
+    try:
+        s = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001 - a crafted or damaged file is the same user-facing problem
+        raise UserError(f"{path}: not a training state of this project ({type(e).__name__}); "
+                        "remove it to train anew") from None
+    if not isinstance(s, dict) or any(k not in s for k in STATE_FIELDS):
+        missing = [k for k in STATE_FIELDS if not isinstance(s, dict) or k not in s]
+        raise UserError(f"{path}: not a training state of this project (missing {', '.join(missing[:3])})")
+    return s
+
+
 def train_state_path(out: Path) -> Path:
     return ROOT / "runs" / "train" / f"{Path(out).stem}.state.pt"
 
@@ -195,11 +215,19 @@ def train(data: str, seed: int, out, epochs: int | None = None, schedule: str = 
         raise UserError(f"unknown schedule {schedule!r}: expected one of {', '.join(SCHEDULES)}")
     if out.suffix != ".pt":
         raise UserError(f"{out}: a checkpoint path must end in .pt")
+    from torobo_sim.fileio import check_name_length, check_replaceable
+
+    check_name_length(out)
     if out.exists() and not force:
         raise OutputExists(f"{out}: output file exists")
+    if out.exists():
+        check_replaceable(out)
     init_model = None
     if init is not None:  # warm start from a shipped checkpoint (checked before any work)
+        from torobo_sim.fileio import refuse_same
         from torobo_sim.pvrnn.checkpoint import load_model
+
+        refuse_same(out, init)
 
         init_model, _ = load_model(init)
     chunk_len, default_epochs = SCHEDULES[schedule]
@@ -216,10 +244,13 @@ def train(data: str, seed: int, out, epochs: int | None = None, schedule: str = 
     if resume:
         if not state_path.is_file():
             raise UserError(f"{state_path}: no training state to resume")
-        s = torch.load(state_path, map_location="cpu", weights_only=False)
+        s = load_train_state(state_path)
         if s.get("data_hash") != dh:
             raise UserError(f"{state_path}: made on other data (hash {s.get('data_hash')}, now {dh})")
-        tr.load_state_dict(s)
+        try:
+            tr.load_state_dict(s)
+        except (KeyError, TypeError, ValueError, RuntimeError, IndexError) as e:
+            raise UserError(f"{state_path}: damaged training state ({type(e).__name__}: {str(e)[:80]})") from None
         wall_before = float(s.get("wall_s", 0.0))
     t_start = time.perf_counter()
 

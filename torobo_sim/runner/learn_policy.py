@@ -6,13 +6,21 @@ The search variables ``theta`` are the study's rule relative to the task's calib
 training seed, each episode run through the Gymnasium meta-prior environment, the episodes
 of one generation in parallel as Ray tasks. The optimiser's state is checkpointed after
 every generation, so the same call resumes.
+
+The checkpoint (``OUT.json.ckpt``) is numbers and text only, never a pickle: an ``.npz`` read
+with ``allow_pickle=False`` holding the search's JSON (settings, lambda, every evaluated
+candidate) and CMA-ES's numerical state after the last generation (mean, step size,
+covariance, counters). Resuming re-creates the strategy from its seed and replays the
+recorded generations (``ask`` draws the same candidates from the same seed, ``tell`` gets the
+recorded scores), then checks the result against the stored numbers, so the resumed search
+continues exactly as the uninterrupted one would have.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
-import pickle
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +40,23 @@ OPTIMIZER = "CMA-ES (cma {version}), sigma0 {sigma0}, bounds {bounds}, popsize {
 TRAIN_SEEDS = (200,)
 TRAIN_STEPS = 900
 LAMBDA_SCALES = (0.25, 1.0, 4.0)
+CHECKPOINT_FORMAT = "torobo_sim.learn_policy.checkpoint/2"
+# CMA-ES's numerical state kept in the checkpoint (compared after the replay on resume).
+ES_NUMBERS = ("es_mean", "es_sigma", "es_C", "es_pc", "es_ps", "es_counts")
+
+
+def es_numbers(es) -> dict:
+    """CMA-ES's state as arrays: mean, step size sigma, covariance C, evolution paths p_c and
+    p_sigma, and the counters (iterations, evaluations)."""
+    return {"es_mean": np.asarray(es.mean, float), "es_sigma": np.asarray(float(es.sigma)),
+            "es_C": np.asarray(es.sm.C, float), "es_pc": np.asarray(es.pc, float),
+            "es_ps": np.asarray(getattr(es.adapt_sigma, "ps", np.zeros(0)), float),
+            "es_counts": np.asarray([es.countiter, es.countevals], np.int64)}
+
+
+def _jsonable_config(cfg) -> dict:
+    """The search's settings as they read back from JSON (tuples as lists)."""
+    return json.loads(json.dumps(dataclasses.asdict(cfg)))
 
 
 def theta_to_regulation(theta, base: dict) -> dict | None:
@@ -143,30 +168,72 @@ class PolicySearch:
 
     # ---- checkpoint
     def save(self) -> None:
-        state = {"config": dataclasses.asdict(self.config), "history": self.history, "lam": self.lam,
-                 "es": self.es.pickle_dumps() if self.es is not None else None}
+        """The checkpoint, atomically: the search as JSON and CMA-ES's state as arrays (.npz)."""
+        import io
+
+        state = {"format": CHECKPOINT_FORMAT, "config": dataclasses.asdict(self.config), "history": self.history,
+                 "lam": self.lam}
+        arrays = {"state": np.array(json.dumps(state, allow_nan=False))}
+        if self.es is not None:
+            arrays.update(es_numbers(self.es))
+        buf = io.BytesIO()
+        np.savez(buf, **arrays)
         with atomic_write(self.checkpoint) as f:
-            f.write(pickle.dumps(state))
+            f.write(buf.getvalue())
 
     def load(self) -> bool:
         if not self.checkpoint.exists():
             return False
         try:
-            state = pickle.loads(self.checkpoint.read_bytes())
-        except Exception as e:  # noqa: BLE001 - any damage is the same user-facing problem
+            with np.load(self.checkpoint, allow_pickle=False) as z:
+                arrays = {k: z[k] for k in z.files}
+            state = json.loads(str(arrays["state"]))
+            if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+                raise ValueError("format")
+            history, lam = list(state["history"]), state["lam"]
+        except Exception as e:  # noqa: BLE001 - any damage (or a pickle) is the same user-facing problem
             raise UserError(f"{self.checkpoint}: unreadable search checkpoint ({type(e).__name__}); remove it") from None
-        if state.get("config") != dataclasses.asdict(self.config):
+        if state.get("config") != _jsonable_config(self.config):
             raise UserError(f"{self.checkpoint}: checkpoint of a search with other settings; remove it to start anew")
-        self.history, self.lam = state["history"], state["lam"]
-        self.es = pickle.loads(state["es"]) if state["es"] is not None else None
+        self.history, self.lam = history, lam
+        if "es_mean" in arrays:
+            self.es = self._replay(arrays)
         return True
 
-    # ---- the search
-    def run(self, progress=None) -> None:
+    def _new_es(self):
         import cma
 
         cfg = self.config
-        self.load()
+        return cma.CMAEvolutionStrategy(list(X0), SIGMA0, {"seed": cfg.seed, "popsize": cfg.popsize,
+                                                           "bounds": list(BOUNDS), "verbose": -9})
+
+    def _replay(self, arrays: dict):
+        """CMA-ES as it stood after the checkpoint's last generation: a new strategy from the
+        same seed, told each recorded full generation again (``ask`` draws the same candidates,
+        which are checked against the record), then compared with the stored numbers."""
+        pop = self.config.popsize
+        es = self._new_es()
+        done = self.history[1:]
+        try:
+            for g in range(len(done) // pop):
+                gen = done[g * pop:(g + 1) * pop]
+                xs = es.ask()
+                if not np.array_equal(np.asarray(xs, float), np.asarray([h["theta"] for h in gen], float)):
+                    raise ValueError(f"generation {g + 1} does not replay")
+                es.tell(xs, [float(h["objective"]) for h in gen])
+            stored = {k: arrays[k] for k in ES_NUMBERS if k in arrays}
+            now = es_numbers(es)
+            if set(stored) != set(ES_NUMBERS) or not all(np.array_equal(stored[k], now[k]) for k in ES_NUMBERS):
+                raise ValueError("CMA-ES state differs from the stored one")
+        except (ValueError, KeyError, TypeError) as e:
+            raise UserError(f"{self.checkpoint}: search checkpoint does not replay ({e}); remove it") from None
+        return es
+
+    # ---- the search
+    def run(self, progress=None) -> None:
+        cfg = self.config
+        if not self.history:
+            self.load()
         if progress is not None:
             progress.update(len(self.history))
         if not self.history:  # the starting point: the calibrated study rule (theta = 0)
@@ -180,13 +247,13 @@ class PolicySearch:
             if progress is not None:
                 progress.update(1)
         if self.es is None:
-            self.es = cma.CMAEvolutionStrategy(list(X0), SIGMA0,
-                                               {"seed": cfg.seed, "popsize": cfg.popsize, "bounds": list(BOUNDS),
-                                                "verbose": -9})
+            self.es = self._new_es()
         while len(self.history) < cfg.budget:
             xs = self.es.ask()[: cfg.budget - len(self.history)]
             regs = [theta_to_regulation(x, self.base) for x in xs]
-            results = self.evaluate([r for r in regs if r is not None])
+            rng = np.random.get_state()  # CMA-ES draws from numpy's global generator: keep it as the
+            results = self.evaluate([r for r in regs if r is not None])  # replay on resume sees it
+            np.random.set_state(rng)
             it = iter(results)
             scores = [self._record(x, r, next(it) if r is not None else None) for x, r in zip(xs, regs)]
             if len(xs) == cfg.popsize:
