@@ -13,6 +13,7 @@ from torobo_sim.analysis.kpca import Embedding, centred_kernel_trace
 from torobo_sim.analysis.pipeline import analyze
 from torobo_sim.cli import main
 from torobo_sim.errors import UserError
+from torobo_sim.regime import is_high
 
 T_975_3 = 3.182446305284263  # Student-t quantile t(0.975, df = 3), from tables
 
@@ -63,7 +64,7 @@ def test_exclusion_rules_on_hand_sequence():
     phase, w = hand_columns()
     assert samples.transition_steps(w).tolist() == [20, 30]
     keep = samples.summary_mask("task1", phase, w)
-    high = samples.high_w(w, 1.0)
+    high = is_high(w, 1.0, 0.01)
     assert np.flatnonzero(keep & high).tolist() == KEPT_HIGH
     assert np.flatnonzero(keep & ~high).tolist() == KEPT_LOW
     assert samples.summary_mask("task3", phase, w).all()  # Task 3: every step
@@ -80,7 +81,7 @@ def write_hand_runs(folder):
     1000 on every step the rules must drop."""
     phase, w = hand_columns()
     keep = samples.summary_mask("task1", phase, w)
-    high = samples.high_w(w, 1.0)
+    high = is_high(w, 1.0, 0.01)
     paths = []
     for m, (h, l) in enumerate(zip(HIGH_BY_MODEL, LOW_BY_MODEL)):
         torque = np.where(keep, np.where(high, h, l), 1000.0)

@@ -11,7 +11,8 @@ from mcap.reader import make_reader
 from torobo_sim import paths
 from torobo_sim.logs import schema
 from torobo_sim.logs.reader import read_run, read_transforms
-from torobo_sim.logs.scene import FORCE_SCALE, REGIME_RGB, rotate
+from torobo_sim.logs.scene import FORCE_SCALE, rotate
+from torobo_sim.regime import RGB as REGIME_RGB
 from torobo_sim.robot import model as rm
 from torobo_sim.robot.joints import ALL_JOINTS, OBSERVED_JOINTS
 

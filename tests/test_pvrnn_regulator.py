@@ -55,10 +55,18 @@ def test_hysteresis():
 
 
 def test_seeded_and_policies():
-    a = MetaPriorRegulator(TASK12, seed=5).update(0.04) in (TASK12.w_high, TASK12.w_low)
+    # At E_r = Thr_H, P(H -> L) = sigmoid(0) = 1/2: the step goes low iff the seed's first
+    # uniform draw u < 1/2 (seed 5: u = 0.805, stays high; seed 2: u = 0.262, goes low).
+    for seed in (5, 2):
+        reg = MetaPriorRegulator(TASK12, seed=seed)
+        u = np.random.default_rng(seed).random()
+        expected = TASK12.w_low if u < 0.5 else TASK12.w_high
+        assert reg.update(TASK12.thr_high) == expected and reg.p_switch == 0.5
+        assert reg.regime == ("low" if expected == TASK12.w_low else "high")
+    assert {MetaPriorRegulator(TASK12, seed=s).update(TASK12.thr_high) for s in (5, 2)} == {TASK12.w_high, TASK12.w_low}
     r1, r2 = MetaPriorRegulator(TASK12, seed=5), MetaPriorRegulator(TASK12, seed=5)
     e = np.random.default_rng(0).uniform(0, 0.08, 300)
-    assert [r1.update(v) for v in e] == [r2.update(v) for v in e] and a
+    assert [r1.update(v) for v in e] == [r2.update(v) for v in e]
     hi, lo = MetaPriorRegulator(TASK12, "fixed-high"), MetaPriorRegulator(TASK12, "fixed-low")
     assert {hi.update(v) for v in e} == {1.0} and {lo.update(v) for v in e} == {0.01}
     with pytest.raises(UserError, match="policy"):
@@ -68,7 +76,8 @@ def test_seeded_and_policies():
 def test_graded_policy_is_a_smooth_continuum_in_log_w():
     import math
 
-    from torobo_sim.pvrnn.regulator import graded_meta_prior, regime_threshold
+    from torobo_sim.pvrnn.regulator import graded_meta_prior
+    from torobo_sim.regime import threshold
 
     p = TASK12
     mid = 0.5 * (p.thr_low + p.thr_high)
@@ -79,4 +88,4 @@ def test_graded_policy_is_a_smooth_continuum_in_log_w():
     reg = MetaPriorRegulator(p, policy="graded", seed=0)
     assert reg.w == p.w_high and reg.regime == "high"
     assert math.isclose(reg.update(mid + 0.01), graded_meta_prior(mid + 0.01, p))
-    assert reg.regime == "low" and reg.w < regime_threshold(p)
+    assert reg.regime == "low" and reg.w < threshold(p.w_high, p.w_low)

@@ -7,8 +7,8 @@ from rerun.chunk import RrdReader
 
 from torobo_sim.analysis import synthetic
 from torobo_sim.cli import main
-from torobo_sim.replay.geometry import body_archetypes, rotate
-from torobo_sim.replay.recording import SERIES_PATHS
+from torobo_sim.logs.rerun_scene import SERIES_PATHS, body_archetypes
+from torobo_sim.logs.scene import rotate
 
 STEPS = 120
 

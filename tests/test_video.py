@@ -14,7 +14,7 @@ import pytest
 
 from torobo_sim import paths
 from torobo_sim.cli import main
-from torobo_sim.logs.scene import REGIME_RGB
+from torobo_sim.regime import RGB as REGIME_RGB
 
 STEPS = 100
 SMALL = ["--width", "320", "--height", "240"]

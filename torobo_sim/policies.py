@@ -14,12 +14,6 @@ POLICIES = ("adaptive", "fixed-high", "fixed-low", "graded")
 STUDY_POLICIES = ("adaptive", "fixed-high", "fixed-low")  # the study's design; the rest is extra
 
 
-def regime_threshold(w_high: float, w_low: float) -> float:
-    """The w that separates the high-w from the low-w regime: w* = sqrt(w_H * w_L) (the
-    midpoint in log w); a step is high-w where w >= w*."""
-    return (float(w_high) * float(w_low)) ** 0.5
-
-
 # ``learned:PATH``: a policy file (written by ``torobo-sim learn-policy``, docs/learned_policy.md):
 # the adaptive rule with the regulation values the file holds, in place of the task file's.
 LEARNED_PREFIX = "learned:"

@@ -46,10 +46,7 @@ def _by_model(runs):
 
 
 def _columns(run):
-    s = run.log.steps
-    high = samples.high_w(s["w"], run.w_high, run.w_low)
-    keep = samples.summary_mask(run.task, s["phase"], high, structured=run.structured)
-    return s, high, keep
+    return (run.log.steps, *samples.run_samples(run))
 
 
 def dwell_distribution(runs) -> dict:
@@ -57,7 +54,7 @@ def dwell_distribution(runs) -> dict:
     d = {"high": [], "low": []}
     bounces = to_low = 0
     for r in runs:
-        high = samples.high_w(r.log.steps["w"], r.w_high, r.w_low)
+        high = samples.run_regimes(r)
         for k, v in samples.regime_dwells(high).items():
             d[k] += v.tolist()
         b, n = samples.bounce_backs(high)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from torobo_sim.analysis.samples import high_w, regime_means, transition_steps
+from torobo_sim.analysis.samples import regime_means, run_regimes, transition_steps
 
 SUMMARY_FIELDS = ("recon_error", "recon_error_avg", "kl_l1", "kl_l2", "pred_error", "excess_torque", "human_force")
 
@@ -13,7 +13,7 @@ def regime_summary(run) -> dict:
     """Means of the metrics per regime over all steps of an ``analysis.inputs.Run``, the
     low-w fraction and the switch count."""
     s = run.log.steps
-    high = high_w(s["w"], run.w_high, run.w_low)
+    high = run_regimes(run)
     out = {"low_fraction": float(np.mean(~high)), "switches": len(transition_steps(high)), "steps": len(high)}
     means = {f: regime_means(s[f], high) for f in SUMMARY_FIELDS}
     for name, mask in (("high", high), ("low", ~high)):

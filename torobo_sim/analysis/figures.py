@@ -14,8 +14,9 @@ from torobo_sim.analysis import samples
 from torobo_sim.analysis.metrics import LABELS, METRICS
 from torobo_sim.analysis.report import fmt_ci
 from torobo_sim.fileio import atomic_write
+from torobo_sim.regime import HEX as REGIME_HEX
 
-HIGH_COLOUR, LOW_COLOUR = "#2ca02c", "#ff7f0e"  # high-w green, low-w orange
+HIGH_COLOUR, LOW_COLOUR = REGIME_HEX["high"], REGIME_HEX["low"]
 POLICY_COLOURS = {"adaptive": "#1f77b4", "fixed-high": HIGH_COLOUR, "fixed-low": LOW_COLOUR, "graded": "#9467bd"}
 DPI = 110
 
@@ -43,7 +44,7 @@ def timeseries_figure(run, path: Path, joints: bool = False) -> Path:
     against the predicted (dashed) joint angles."""
     s = run.log.steps
     t = s["step"]
-    high = samples.high_w(s["w"], run.w_high, run.w_low)
+    high = samples.run_regimes(run)
     free = np.asarray(s["phase"]) == "free"
     reg = run.log.run.get("regulation", {})
     fig = Figure(figsize=(11, 9.5 if joints else 7))
@@ -283,9 +284,9 @@ def er_distribution_figure(name: str, high: dict, low: dict, regulation: dict | 
     ax = fig.add_subplot()
     pooled = np.concatenate([v for v in (*high.values(), *low.values()) if v.size])
     bins = np.geomspace(max(pooled.min(), 1e-6), pooled.max(), 60)
-    for data, label, color in ((high["onset"], "fixed-high, interaction onset", "tab:green"),
+    for data, label, color in ((high["onset"], "fixed-high, interaction onset", HIGH_COLOUR),
                                (high["free"], "fixed-high, free generation", "tab:gray"),
-                               (low["interaction"], "fixed-low, interaction", "tab:orange")):
+                               (low["interaction"], "fixed-low, interaction", LOW_COLOUR)):
         if data.size:
             ax.hist(data, bins=bins, histtype="step", lw=1.5, weights=np.full(data.size, 1.0 / data.size),
                     label=f"{label} (n = {data.size})", color=color)

@@ -62,8 +62,7 @@ def kpca_group(runs, group, seed: int = SEED) -> dict | None:
     model, chosen = pick_runs(runs, group)
     if not chosen:
         return None
-    highs = [samples.high_w(r.log.steps["w"], r.w_high, r.w_low) for r in chosen]
-    masks = [samples.summary_mask(r.task, r.log.steps["phase"], h, structured=r.structured) for r, h in zip(chosen, highs)]
+    highs, masks = zip(*(samples.run_samples(r) for r in chosen))
     states = [_states_rows(r) for r in chosen]
     outputs = [np.asarray(r.log.steps[OUTPUT_FIELD], dtype=float) for r in chosen]
     result = {"model": model, "files": [str(r.path) for r in chosen], "tasks": [r.task for r in chosen],

@@ -37,8 +37,7 @@ def run_summary(run: Run) -> dict:
     regime and metric (NaNs, e.g. a missing last pred_error, are not samples), and the
     number of meta-prior transitions in the whole run and within the summary period."""
     s = run.log.steps
-    high = samples.high_w(s["w"], run.w_high, run.w_low)
-    keep = samples.summary_mask(run.task, s["phase"], high, structured=run.structured)
+    high, keep = samples.run_samples(run)
     switches = samples.transition_steps(high)
     out = {"file": str(run.path), "steps": int(len(s["w"])), "n_transitions": int(len(switches)),
            "n_transitions_interaction": int(np.sum(np.asarray(s["phase"])[switches] == "interaction")),

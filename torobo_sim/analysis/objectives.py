@@ -17,7 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from torobo_sim.analysis.samples import high_w, interaction_mean
+from torobo_sim.analysis.samples import interaction_mean
+from torobo_sim.regime import is_high
 from torobo_sim.motion import primitives as P
 from torobo_sim.motion import quality
 
@@ -55,7 +56,7 @@ def autonomy(steps: dict, w_high: float, w_low: float) -> dict:
     has_q = x.ndim == 2 and x.shape[1] == 4
     segs = [(a, b) for a, b in free_segments(steps["phase"]) if b - a >= MIN_SEGMENT] if has_q else []
     free = np.asarray(steps["phase"]) == "free"
-    high = high_w(steps["w"], w_high, w_low)
+    high = is_high(steps["w"], w_high, w_low)
     share = float(high[free].mean()) if free.any() else None
     if not segs:
         return {"loss": None, "fit": None, "mean_tv": None, "forbidden_fraction": None, "period": None,

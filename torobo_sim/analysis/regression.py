@@ -39,8 +39,7 @@ def regression_metrics(run: Run) -> dict:
     its effort up to its force cap, so doubling its stiffness moves the excess torque by only
     about 5 %; its mean force during interaction moves by about 15 %.)"""
     s = run.log.steps
-    high = samples.high_w(s["w"], run.w_high, run.w_low)
-    keep = samples.summary_mask(run.task, s["phase"], high, structured=run.structured)
+    high, keep = samples.run_samples(run)
     tq = samples.regime_means(s["excess_torque"], high, keep)
     rec = samples.regime_means(s["recon_error"], high, keep)
     hi, lo = tq["high"][0], tq["low"][0]

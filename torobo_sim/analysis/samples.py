@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from torobo_sim.policies import regime_threshold
+from torobo_sim.regime import NAMES as REGIMES, is_high
 
 # Shipped tasks whose summaries use interaction periods only (they have free-generation
 # segments). A log records this as ``structured`` in its run metadata (any task file: whether
@@ -12,17 +12,23 @@ from torobo_sim.policies import regime_threshold
 STRUCTURED_TASKS = ("task1", "task2")
 # Steps dropped after each meta-prior transition (the first steps under the new w).
 SETTLE_STEPS = 5
-REGIMES = ("high", "low")
 
 
-def high_w(w: np.ndarray, w_high: float, w_low: float | None = None) -> np.ndarray:
-    """Regime label of each step. Two-valued policies: high-w where the active meta-prior
-    equals w_H, else low-w. With ``w_low`` (needed for the graded policy's continuum of w):
-    high-w where w >= sqrt(w_H * w_L), the same labels for two-valued runs."""
-    w = np.asarray(w, dtype=float)
-    if w_low is None:
-        return np.isclose(w, float(w_high), rtol=1e-9, atol=0.0)
-    return w >= regime_threshold(w_high, w_low)
+# Each step's regime: ``torobo_sim.regime.is_high`` (w >= sqrt(w_H * w_L)); ``high_w`` is
+# the name runner.calibration imports it by.
+high_w = is_high
+
+
+def run_regimes(run) -> np.ndarray:
+    """(n,) bool: each step of a run (``analysis.inputs.Run``) high-w (``regime.is_high``)."""
+    return is_high(run.log.steps["w"], run.w_high, run.w_low)
+
+
+def run_samples(run) -> tuple[np.ndarray, np.ndarray]:
+    """(high, keep) of a run: each step's regime (``run_regimes``) and whether it enters the
+    summaries (``summary_mask`` under the run's task and its ``structured`` flag)."""
+    high = run_regimes(run)
+    return high, summary_mask(run.task, run.log.steps["phase"], high, structured=run.structured)
 
 
 def transition_steps(regime: np.ndarray) -> np.ndarray:

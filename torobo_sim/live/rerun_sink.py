@@ -1,5 +1,5 @@
 """A live rerun stream of a run, with the entities of ``torobo-sim replay`` (the same
-functions of ``replay.recording`` send them): the robot posed per step, the wrist-force
+functions of ``logs.rerun_scene`` send them): the robot posed per step, the wrist-force
 arrows, the metrics coloured by regime, observed against predicted joints.
 
 Steps are sent in column batches, every ``flush_s`` seconds of wall time (0.5 s: a few
@@ -100,29 +100,32 @@ class RerunSink:
     def open(self, writer, metadata: dict, geometry: list[dict]) -> None:
         import rerun as rr
 
-        from torobo_sim.replay import recording
+        from torobo_sim import regime
+        from torobo_sim.logs import rerun_scene
 
-        self._recording = recording
+        self._scene = rerun_scene
         self.meta, self.geometry = metadata, geometry
-        reg = metadata.get("regulation", {})
-        self.w_high, self.w_low = float(reg.get("w_high", 1.0)), reg.get("w_low")
-        self.joints = recording.joint_labels(metadata, 4)
-        rec = rr.RecordingStream(recording.APP_ID)
+        try:
+            self.w_high, self.w_low = regime.bounds(metadata.get("regulation"))
+        except ValueError as e:
+            raise UserError(f"rerun live: the run metadata: {e}") from None
+        self.joints = rerun_scene.joint_labels(metadata, 4)
+        rec = rr.RecordingStream(rerun_scene.APP_ID)
         try:
             if self.mode == "spawn":
                 rec.spawn(connect=False)
-                rec.set_sinks(rr.GrpcSink(), default_blueprint=recording.blueprint())
+                rec.set_sinks(rr.GrpcSink(), default_blueprint=rerun_scene.blueprint())
             elif self.mode == "connect":
-                rec.set_sinks(rr.GrpcSink(self.address or DEFAULT_CONNECT), default_blueprint=recording.blueprint())
+                rec.set_sinks(rr.GrpcSink(self.address or DEFAULT_CONNECT), default_blueprint=rerun_scene.blueprint())
             elif self.mode == "web":
                 grpc_port = free_port()
                 self._server = start_rerun_server(["--serve-web", "--port", grpc_port, "--web-viewer-port",
                                                    self.web_port], [grpc_port, self.web_port])
                 grpc = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
-                rec.set_sinks(rr.GrpcSink(grpc), default_blueprint=recording.blueprint())
+                rec.set_sinks(rr.GrpcSink(grpc), default_blueprint=rerun_scene.blueprint())
                 self.url = f"http://127.0.0.1:{self.web_port}/?url={quote(grpc, safe='')}"
             else:
-                rec.set_sinks(rr.FileSink(str(self.path)), default_blueprint=recording.blueprint())
+                rec.set_sinks(rr.FileSink(str(self.path)), default_blueprint=rerun_scene.blueprint())
         except UserError:
             raise
         except Exception as e:  # noqa: BLE001 - no viewer binary, port taken, bad address: one line
@@ -138,8 +141,8 @@ class RerunSink:
     def step(self, frame) -> None:
         if self._names is None:  # the body names arrive with the first poses
             self._names = list(frame.state.link_names)
-            n = self._recording.log_static(self.rec, self.meta, self.geometry, self._names, self.joints,
-                                           series=self._recording.SERIES, arrows=True)
+            n = self._scene.log_static(self.rec, self.meta, self.geometry, self._names, self.joints,
+                                           series=self._scene.SERIES, arrows=True)
             self._drawn = n > 0
         self._frames.append(frame)
         if len(self._frames) >= self.batch_steps or time.perf_counter() - self._last_flush >= self.flush_s:
@@ -150,7 +153,7 @@ class RerunSink:
         self._last_flush = time.perf_counter()
         if not frames:
             return
-        rec, r = self.rec, self._recording
+        rec, r = self.rec, self._scene
         steps = np.array([f.step for f in frames], dtype=np.int64)
         times = np.array([f.time for f in frames], dtype=float)
         r.log_poses(rec, self._names, steps, times, np.stack([f.state.link_pos for f in frames]),

@@ -35,6 +35,16 @@ class RunLog:
         return len(self.steps["step"])
 
 
+def logged_geoms(metadata: dict) -> list[dict]:
+    """The list of geoms of a log (``geometry`` record, key ``geoms``); [] if absent."""
+    rec = metadata.get(schema.GEOMETRY_METADATA)
+    if not rec:
+        return []
+    raw = rec.get("geoms", next(iter(rec.values())))
+    geoms = json.loads(raw) if isinstance(raw, str) else raw
+    return [g for g in geoms if isinstance(g, dict) and "body" in g]
+
+
 def decode_record(record: dict) -> dict:
     """A metadata record with its JSON values decoded (plain text kept as it is)."""
     out = {}

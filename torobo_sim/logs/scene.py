@@ -22,9 +22,10 @@ from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from foxglove_schemas_protobuf.SpherePrimitive_pb2 import SpherePrimitive
 
+from torobo_sim.regime import RGB as REGIME_RGB
+
 WORLD_FRAME = "world"
 HUMAN_FORCE_ENTITY = "human_force"
-REGIME_RGB = {"high": (44, 160, 44), "low": (255, 127, 14)}  # high-w green, low-w orange
 FORCE_SCALE = 0.01  # m of arrow per N of force
 WRIST_LABELS = ("left wrist", "right wrist")
 _ARROW_SHAFT_D, _ARROW_HEAD_D, _ARROW_HEAD_MAX = 0.012, 0.03, 0.04  # m

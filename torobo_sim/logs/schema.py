@@ -41,6 +41,7 @@ ROBOT_SCENE_TOPIC = "/torobo/robot"
 HUMAN_FORCE_TOPIC = "/torobo/human_force"
 JOINTS_TOPIC = "/torobo/joints"
 RUN_METADATA = "run"
+GEOMETRY_METADATA = "geometry"  # {"geoms": [geom dict, ...]}: the robot's geoms in body frames
 INTERRUPTED_METADATA = "interrupted"
 RECOVERED_METADATA = "recovered"
 METADATA_CHECKSUM = "metadata_sha256"

@@ -46,7 +46,7 @@ class Episode:
 def load_episode(path) -> Episode:
     """Read a run log (UserError for a missing, foreign or damaged one, or one with neither
     joint angles nor link poses)."""
-    from torobo_sim.live.sink import regime, regime_split
+    from torobo_sim import regime
     from torobo_sim.logs.reader import read_joint_states, read_run, read_transforms
 
     path = Path(path)
@@ -56,8 +56,8 @@ def load_episode(path) -> Episode:
     s, meta = log.steps, log.run
     reg = meta.get("regulation") or {}
     try:
-        split = regime_split(reg)
-    except (TypeError, UserError):
+        w_high, w_low = regime.bounds(reg)
+    except ValueError:
         raise UserError(f"{path}: the run metadata has no usable [regulation] (w_high, w_low, ...)") from None
     joints = links = None
     try:
@@ -84,7 +84,7 @@ def load_episode(path) -> Episode:
                            # the E_r the regulator compared with its thresholds (logs before schema 2: the window mean)
                            "regulator_input": np.asarray(s.get("regulator_input", s["recon_error_avg"]), float)},
                    hand_pos=_pairs(s, "hand_pos", n), force_vec=_pairs(s, "human_force_vec", n),
-                   regime=np.array([regime(v, split) for v in w]), regulation=reg,
+                   regime=regime.names(w, w_high, w_low), regulation=reg,
                    network_hz=float(meta.get("network_hz", 10.0)), joints=joints, links=links,
                    title=f"{meta.get('task', '?')}  {meta.get('model', '?')}  {meta.get('policy', '?')}"
                          + ("  (interactive)" if meta.get("mode") == "interact" else ""))
@@ -216,7 +216,7 @@ class OverlayPainter:
                         d.line([x0, y, x1, y], fill=(150, 150, 150, 255))
             xs = x0 + np.arange(n) * (x1 - x0) / max(n - 1, 1)
             ys = self._y(key, self.ep.series[key], top, bottom)
-            from torobo_sim.logs.scene import REGIME_RGB
+            from torobo_sim.regime import RGB as REGIME_RGB
 
             for i in range(1, n):
                 d.line([xs[i - 1], ys[i - 1], xs[i], ys[i]], fill=(*REGIME_RGB[self.ep.regime[i]], 255), width=2)
@@ -224,7 +224,7 @@ class OverlayPainter:
         return img
 
     def paint(self, pixels: np.ndarray, row: int) -> np.ndarray:
-        from torobo_sim.logs.scene import REGIME_RGB
+        from torobo_sim.regime import RGB as REGIME_RGB
 
         ep = self.ep
         img = self.Image.fromarray(pixels).convert("RGBA")
@@ -279,7 +279,7 @@ def render_video(log, out, fps: float | None = None, camera: str = "arms", width
     import av
     import mujoco
 
-    from torobo_sim.logs.scene import REGIME_RGB
+    from torobo_sim.regime import RGB as REGIME_RGB
     from torobo_sim.robot import model as rm
 
     model = rm.load_model()
