@@ -108,3 +108,71 @@ def test_a_lock_file_planted_as_a_symlink_is_not_followed(tmp_path, capsys):
     with pytest.raises(UserError, match="symlink"):  # the writer's own lock refuses it too
         output_lock(tmp_path / "sym.mcap").acquire()
     assert victim.read_text() == "precious\n"
+
+
+# ------------------------------------------------------------------ loopback by default
+
+
+def _spec(folder: Path, steps: int) -> Path:
+    spec = folder / "spec.toml"
+    spec.write_text(f'tasks = ["task1"]\nmodels = [{str(MODEL)!r}]\npolicies = ["adaptive"]\nseeds = [0]\n'
+                    f"steps = {steps}\n")
+    return spec
+
+
+def _sweep(spec: Path, out: Path) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "torobo_sim.cli", "sweep", str(spec), "--out", str(out),
+                             "--max-parallel", "1"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _is_loopback(ip: str) -> bool:
+    import ipaddress
+
+    a = ipaddress.ip_address(ip.split("%")[0])
+    return a.is_loopback or (a.version == 6 and a.ipv4_mapped is not None and a.ipv4_mapped.is_loopback)
+
+
+def test_a_local_sweep_listens_on_loopback_only(tmp_path):
+    """Every listening TCP/UDP socket of the sweep's process tree (the driver, Ray's GCS,
+    raylet, agents and workers) is on 127.0.0.1 or ::1 (or ::ffff:127.0.0.1), polled
+    through psutil while the sweep runs (what ``ss -ltnp`` shows)."""
+    import psutil
+
+    proc = _sweep(_spec(tmp_path, 60), tmp_path / "out")
+    seen, names = {}, set()
+    try:
+        while proc.poll() is None:
+            try:
+                tree = [psutil.Process(proc.pid), *psutil.Process(proc.pid).children(recursive=True)]
+            except psutil.NoSuchProcess:
+                break
+            for p in tree:
+                try:
+                    conns = p.net_connections(kind="inet")
+                    name = p.name()
+                except (psutil.NoSuchProcess, psutil.AccessDenied):
+                    continue
+                for c in conns:
+                    if c.status == psutil.CONN_LISTEN or (c.type == 2 and not c.raddr):  # TCP listen, bound UDP
+                        seen[(c.laddr.ip, c.laddr.port)] = name
+                        names.add(name)
+            time.sleep(0.3)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert any("raylet" in n or "gcs" in n for n in names), names  # the poll saw Ray's own processes
+    exposed = {addr: name for addr, name in seen.items() if not _is_loopback(addr[0])}
+    assert not exposed, f"listening beyond loopback: {exposed}"
+
+
+def test_two_sweeps_of_the_same_runs_into_two_folders_both_finish(tmp_path):
+    spec = _spec(tmp_path, 5)
+    procs = [_sweep(spec, tmp_path / name) for name in ("a", "b")]
+    results = [p.communicate(timeout=300) for p in procs]
+    for p, (out, err) in zip(procs, results):
+        assert p.returncode == 0, err
+        assert "1 done now" in out, out
+    for name in ("a", "b"):
+        assert len(list((tmp_path / name).glob("*.mcap"))) == 1

@@ -27,7 +27,7 @@ ray = pytest.importorskip("ray")
 
 MODELS = [str(paths.MODELS_DIR / "pfsm_seed0.pt"), str(paths.MODELS_DIR / "pfsm_seed1.pt")]
 STEPS = 30
-SCRATCH = Path(tempfile.gettempdir()) / f"torobo-sweep-{os.getuid()}"  # runner.sweep.scratch_folder
+SCRATCH = Path(tempfile.gettempdir()) / f"torobo-sweep-{os.getuid()}"  # runner.sweep.scratch_root
 
 
 def write_spec(path: Path, text: str) -> Path:
@@ -48,7 +48,9 @@ steps = {STEPS}
 
 @pytest.fixture(scope="module")
 def local_ray():
-    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+    from torobo_sim.runner.sweep import start_local_ray
+
+    start_local_ray(2)  # on loopback, as the project starts it
     yield
     ray.shutdown()
 
@@ -170,7 +172,7 @@ def test_a_killed_worker_is_retried_and_then_marked_failed(local_ray, tmp_path):
     (o,) = result["o"]
     assert o.status == "failed" and "after 2 tries" in o.message
     assert only_outputs(plan.out_dir) == []
-    shutil.rmtree(SCRATCH / o.run.key, ignore_errors=True)  # the last killed try's scratch (its node's temp)
+    assert not list(SCRATCH.glob(f"*-{o.run.key[:12]}-*"))  # the killed tries' scratch removed by the driver
 
 
 def test_a_run_that_fails_is_marked_failed_with_its_message(local_ray, tmp_path, capsys):
@@ -223,7 +225,7 @@ def test_sigterm_to_experiment_stops_it_and_the_rerun_completes_the_rest(local_r
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None:  # until a run has opened its log
-        if any(next((SCRATCH / k).glob("run.mcap*.partial"), None) for k in keys if (SCRATCH / k).is_dir()):
+        if any(next(SCRATCH.glob(f"*-{k[:12]}-*/run.mcap*.partial"), None) for k in keys):
             break
         time.sleep(0.2)
     assert proc.poll() is None, proc.communicate()

@@ -59,7 +59,9 @@ def run(quick: bool = False) -> dict:
     # Ray runs its workers at niceness 15 by default (they yield to everything else); here they
     # run at this process's own niceness, so that both sides compete for the cores alike
     os.environ["RAY_worker_niceness"] = str(os.nice(0))
-    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+    from torobo_sim.runner.sweep import start_local_ray
+
+    start_local_ray(2)  # on loopback only, like every Ray this project starts
     try:
         with tempfile.TemporaryDirectory() as tmp:
             tmp = Path(tmp)

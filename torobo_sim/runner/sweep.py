@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import secrets
 import shutil
 import sys
 import tempfile
@@ -94,12 +95,35 @@ class RemoteStop:
         return self.signal_name is not None
 
 
-def scratch_folder(key: str) -> Path:
-    """A run's scratch folder on its worker's node (emptied first: a killed try's leftovers)."""
-    folder = Path(tempfile.gettempdir()) / f"torobo-sweep-{os.getuid()}" / key
-    shutil.rmtree(folder, ignore_errors=True)
-    folder.mkdir(parents=True)
-    return folder
+def scratch_root() -> Path:
+    """This user's root of sweep scratch folders on a node: ``<tmp>/torobo-sweep-<uid>``,
+    created 0700 and refused if it is a link or another user's (a shared /tmp)."""
+    import stat
+
+    root = Path(tempfile.gettempdir()) / f"torobo-sweep-{os.getuid()}"
+    with contextlib.suppress(FileExistsError):
+        root.mkdir(mode=0o700)
+    st = os.lstat(root)
+    if not stat.S_ISDIR(st.st_mode) or st.st_uid != os.getuid():
+        raise UserError(f"{root}: scratch root is not this user's own folder; remove it")
+    if st.st_mode & 0o077:
+        os.chmod(root, 0o700)
+    return root
+
+
+def scratch_folder(key: str, sweep: str = "") -> Path:
+    """A new scratch folder of one try of a run (unique per sweep and per try, so two sweeps
+    that share a run, or a retried try, never touch each other's files): a ``mkdtemp`` named
+    ``<sweep>-<key>-<random>`` under ``scratch_root``; removed after the try (and a killed
+    try's by the driver at the sweep's end, where the driver shares the node)."""
+    return Path(tempfile.mkdtemp(prefix=f"{sweep}-{key[:12]}-", dir=scratch_root()))
+
+
+def remove_scratch(sweep: str) -> None:
+    """Remove what killed tries of sweep ``sweep`` left in this node's scratch root."""
+    root = Path(tempfile.gettempdir()) / f"torobo-sweep-{os.getuid()}"
+    for folder in root.glob(f"{sweep}-*"):
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 @ray.remote(num_cpus=1, max_retries=RETRIES, retry_exceptions=False)
@@ -117,7 +141,7 @@ def run_one(job: dict, task_bytes: bytes, model_bytes: bytes, stop, policy_bytes
     remote_stop = RemoteStop(stop)
     if remote_stop.wait_answer():
         return {"status": "not run"}
-    folder = scratch_folder(job["key"])
+    folder = scratch_folder(job["key"], job.get("sweep", ""))
     try:
         task, model, out = folder / job["task_name"], folder / job["model_name"], folder / "run.mcap"
         task.write_bytes(task_bytes)
@@ -162,7 +186,8 @@ def connect(address: str | None = None, num_cpus: int | None = None) -> bool:
     """Ray for the sweep: an already initialised Ray is used as it is; ``address`` (or
     RAY_ADDRESS) attaches to a cluster; otherwise a new local Ray with ``num_cpus`` CPUs
     (default: this machine's) is started, never one that ``ray start`` left running here.
-    Returns True if this call connected (the caller shuts down)."""
+    Returns True if this call connected (the caller shuts down). A local Ray listens on
+    127.0.0.1 only (``start_local_ray``); a cluster is the user's explicit choice."""
     if ray.is_initialized():
         return False
     address = address or os.environ.get("RAY_ADDRESS") or None
@@ -176,10 +201,39 @@ def connect(address: str | None = None, num_cpus: int | None = None) -> bool:
             print(f"attached to the Ray cluster at {ray.get_runtime_context().gcs_address} ({cpus} CPUs)",
                   file=sys.stderr)
         else:
-            ray.init(address="local", num_cpus=num_cpus or os.cpu_count() or 1, include_dashboard=False, **quiet)
+            start_local_ray(local_cpus(num_cpus), **quiet)
     except ConnectionError as e:
         raise UserError(f"Ray address {address}: cannot attach to a Ray cluster ({str(e).splitlines()[0][:160]})") from None
     return True
+
+
+LOOPBACK = "127.0.0.1"
+
+
+def local_cpus(requested: int | None) -> int:
+    """CPUs of a new local Ray: ``requested``, capped at this machine's CPUs (with a note)."""
+    have = os.cpu_count() or 1
+    if requested is None:
+        return have
+    if requested > have:
+        print(f"note: {requested} runs at once asked for, this machine has {have} CPUs: using {have}", file=sys.stderr)
+        return have
+    return int(requested)
+
+
+def start_local_ray(num_cpus: int, **options) -> None:
+    """A new local Ray bound to loopback only (docs/sweeps.md, "Security"): node IP 127.0.0.1,
+    so the GCS, the raylet, the object manager, the workers and the agents listen on
+    127.0.0.1 alone, and no dashboard. Ray turns a loopback node IP into the machine's
+    external one unless its cluster mode is off (``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0``, read
+    by ``services.get_node_ip_address``); the switch is set for this process and its children
+    (Ray's own processes), which never join other nodes."""
+    from ray._private import ray_constants
+
+    os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
+    ray_constants.ENABLE_RAY_CLUSTER = False
+    options = {"log_to_driver": False, "logging_level": "ERROR", **options}
+    ray.init(address="local", num_cpus=num_cpus, include_dashboard=False, _node_ip_address=LOOPBACK, **options)
 
 
 def check_listening(address: str, timeout_s: float = 5.0) -> None:
@@ -223,11 +277,17 @@ def execute(runs: list[RunPlan], max_parallel: int | None = None, address: str |
         return list(outcomes.values())
     started = connect(address, max_parallel)
     inflight = {}
+    sweep_id = None
     try:
-        slots = max_parallel or max(1, int(ray.cluster_resources().get("CPU", 1)))
+        cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
+        slots = cpus if max_parallel is None else min(max_parallel, cpus)
+        if max_parallel is not None and max_parallel > cpus and not started:  # (a new local Ray noted it)
+            print(f"note: {max_parallel} runs at once asked for, the Ray cluster has {cpus} CPUs: using {cpus}",
+                  file=sys.stderr)
         stop = StopSignal.remote()
         blobs = {}
         queue = list(runs)
+        sweep_id = secrets.token_hex(6)
         with DriverSignals() as signals, tqdm(total=len(runs) + done_before, initial=done_before, desc=desc,
                                               unit="run", disable=not progress, dynamic_ncols=True) as bar:
             told = False
@@ -240,7 +300,7 @@ def execute(runs: list[RunPlan], max_parallel: int | None = None, address: str |
                 while queue and len(inflight) < slots:
                     r = queue.pop(0)
                     ref = run_one.options(name=f"torobo-run-{r.key[:12]}", max_retries=retries).remote(
-                        _job(r), _blob(blobs, r.task_file), _blob(blobs, r.model), stop,
+                        {**_job(r), "sweep": sweep_id}, _blob(blobs, r.task_file), _blob(blobs, r.model), stop,
                         _blob(blobs, policy_file(r.policy)) if is_learned(r.policy) else None)
                     inflight[ref] = (r, time.perf_counter())
                 if not inflight:
@@ -261,6 +321,8 @@ def execute(runs: list[RunPlan], max_parallel: int | None = None, address: str |
     finally:
         if started:
             ray.shutdown()
+        if sweep_id is not None:
+            remove_scratch(sweep_id)
     return [outcomes[r.key] for r in runs]
 
 

@@ -28,6 +28,9 @@ from torobo_sim.fileio import check_writable_folder, sha256_file
 from torobo_sim.policies import policy_label, resolve_policy
 
 SPEC_KEYS = ("tasks", "models", "policies", "seeds", "steps", "grid")
+# The most runs one sweep may plan (tasks x models x policies x seeds x grid points), checked
+# from the spec's list lengths before any grid point is built, any folder made or Ray started.
+MAX_RUNS = 10_000
 REQUIRED_KEYS = ("tasks", "models", "policies", "seeds")
 _SINGULAR = {"tasks": "task", "policies": "policy", "seeds": "seed"}
 
@@ -144,6 +147,13 @@ def check_spec(spec: dict, where: str) -> dict:
             raise UserError(f"{where}: grid {key!r} = {values!r}: expected a list of values")
         if not values:
             raise UserError(f"{where}: grid {key!r} is empty")
+    n = len(tasks) * len(models) * len(policies) * len(seeds)
+    for values in grid.values():
+        n *= len(values)
+    if n > MAX_RUNS:
+        sizes = " x ".join(str(len(x)) for x in (tasks, models, policies, seeds, *grid.values()))
+        raise UserError(f"{where}: {sizes} = {n:,} runs, beyond the bound of {MAX_RUNS:,} runs per sweep "
+                        "(split it into several sweeps)")
     return {"tasks": tasks, "models": models, "policies": policies, "seeds": seeds, "steps": steps, "grid": grid}
 
 
@@ -166,6 +176,9 @@ def plan_sweep(spec: dict, out_dir, where: str = "spec", fixed: dict | None = No
     s = check_spec(spec, where)
     points = grid_points(s["grid"])
     protocols = {t: load_protocol(t) for t in s["tasks"]}
+    for protocol in protocols.values():  # before any folder is made or Ray started
+        if s["steps"] is not None and s["steps"] > protocol.total_steps:
+            raise UserError(f"{where}: steps = {s['steps']}: {Path(protocol.path).name} has {protocol.total_steps} steps")
     for task_file, protocol in protocols.items():
         for point in points:
             try:
