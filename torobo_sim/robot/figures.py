@@ -1,4 +1,4 @@
-"""Figures for the docs (docs/robot.md): ``python -m torobo_sim.motion.figures`` writes
+"""Figures for the docs (docs/robot.md): ``python -m torobo_sim.robot.figures`` writes
 docs/primitives.png (primitives A-D) and docs/kinesthetic_seed101.png (a Task 3 recording
 against the human's intention)."""
 
