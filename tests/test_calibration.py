@@ -13,9 +13,11 @@ from torobo_sim.analysis import samples
 from torobo_sim.cli import main
 from torobo_sim.errors import UserError
 from torobo_sim.logs.reader import read_run
-from torobo_sim.pvrnn.regulator import MetaPriorRegulator, RegulationParams
+from torobo_sim.params import RegulationParams
+from torobo_sim.pvrnn.regulator import MetaPriorRegulator
 from torobo_sim.runner import calibration as cal
-from torobo_sim.runner.closed_loop import human_share, run_episode
+from torobo_sim.runner.closed_loop import run_episode
+from torobo_sim.runner.episode import human_share
 
 MODEL = paths.MODELS_DIR / "pfsm_seed0.pt"
 PARAMS = RegulationParams(w_high=1.0, w_low=0.01, thr_low=0.01, thr_high=0.05, temp=0.001)

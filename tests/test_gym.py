@@ -121,11 +121,11 @@ def test_action_maps_to_w_exactly_at_the_bounds():
 
 
 def test_dm_env_observation_spec_before_reset_matches_the_observations():
-    from torobo_sim.env.protocol import load_protocol
+    from torobo_sim.env.task import load_task
     from torobo_sim.env.sim import make_env
     from torobo_sim.paths import TASKS_DIR
 
-    env = make_env(load_protocol(TASKS_DIR / "task1.toml"))
+    env = make_env(load_task(TASKS_DIR / "task1.toml"))
     spec = env.observation_spec()  # before any reset: what the dm_control bridges call first
     obs = env.reset().observation
     assert list(spec) == list(obs)

@@ -229,7 +229,7 @@ def test_a_policy_file_runs_in_an_experiment_and_is_keyed_by_content(tmp_path):
 
     from torobo_sim.cli import main
     from torobo_sim.logs.reader import read_run
-    from torobo_sim.runner.closed_loop import run_key
+    from torobo_sim.logs.metadata import run_key
 
     pf = _policy_file(tmp_path)
     copy = tmp_path / "elsewhere" / "p.json"

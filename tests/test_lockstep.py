@@ -10,6 +10,7 @@ from torobo_sim.pvrnn.checkpoint import load_model
 from torobo_sim.pvrnn.fast import FastWindow, optimise_batch
 from torobo_sim.pvrnn.inference import BatchedErrorRegression, ErrorRegression
 from torobo_sim.runner.closed_loop import run_episode, run_lockstep
+from test_pvrnn_fast import make_er
 from test_runner import _messages  # every message and metadata record of a log
 
 MODELS = [paths.MODELS_DIR / f"pfsm_seed{k}.pt" for k in range(3)]
@@ -44,7 +45,7 @@ def test_batched_kernel_equals_each_problem_alone(t0, dtype):
 @pytest.mark.parametrize("precision", ["float64", "float32"])
 def test_batched_er_equals_each_er_alone(precision):
     obs = render_cycles(sample_pfsm(4, np.random.default_rng(2)))
-    make = lambda: [ErrorRegression(load_model(p)[0], window=20, iterations=3, seed=k, precision=precision)  # noqa: E731
+    make = lambda: [make_er(load_model(p)[0], window=20, iterations=3, seed=k, precision=precision)  # noqa: E731
                     for k, p in enumerate(MODELS)]
     alone, batch = make(), BatchedErrorRegression(make())
     for t in range(30):  # the window fills and slides

@@ -11,6 +11,12 @@ from torobo_sim.pvrnn.checkpoint import load_model
 from torobo_sim.pvrnn.fast import FastWindow
 from torobo_sim.pvrnn.inference import ErrorRegression, reference_loss_and_grad
 from torobo_sim.pvrnn.model import PVRNN, init_weights
+from torobo_sim.params import InferenceParams
+
+
+def make_er(model, window: int = 100, iterations: int = 30, lr: float = 0.03, precision: str = "float64", **kw):
+    """An ErrorRegression with these [inference] settings (the study's by default)."""
+    return ErrorRegression(model, InferenceParams(window=window, iterations=iterations, lr=lr, precision=precision), **kw)
 
 torch.set_num_threads(1)
 SHIPPED = MODELS_DIR / "pfsm_seed0.pt"
@@ -90,7 +96,7 @@ def _side_by_side(a: dict, b: dict, steps: int = 20) -> list:
     15, then slides."""
     model, _ = load_model(SHIPPED)
     x = P.render_cycles(["A", "B", "C"])
-    ea, eb = (ErrorRegression(model, window=15, iterations=4, **kw) for kw in (a, b))
+    ea, eb = (make_er(model, window=15, iterations=4, **kw) for kw in (a, b))
     return [(ea.step(x[t], 1.0), eb.step(x[t], 1.0)) for t in range(steps)]
 
 
@@ -132,7 +138,7 @@ def test_er_backends_agree_for_a_few_steps():
 def test_er_lowers_window_free_energy_and_result_shapes():
     model, _ = load_model(SHIPPED)
     x = P.render_cycles(["A", "A", "B", "B", "C", "C", "D"])
-    er = ErrorRegression(model, window=100, iterations=10, n_predict=3, seed=0)
+    er = make_er(model, window=100, iterations=10, n_predict=3, seed=0)
     for t in range(120):
         r = er.step(x[t], 0.01 if t > 60 else 1.0)
         assert r.free_energy_after < r.free_energy_before + 1e-12
@@ -148,7 +154,7 @@ def test_lower_w_fits_perturbation_better_with_more_kl():
     x = P.render_cycles(["A"] * 5 + ["C"] * 2)
     out = {}
     for w in (1.0, 0.01):
-        er = ErrorRegression(model, iterations=20, seed=0)
+        er = make_er(model, iterations=20, seed=0)
         res = [er.step(x[t], w) for t in range(len(x))]
         out[w] = (np.mean([r.recon_error for r in res[100:]]), np.mean([r.kl.sum() for r in res[100:]]))
     assert out[0.01][0] < out[1.0][0]
@@ -160,11 +166,11 @@ def test_er_rejects_bad_input():
 
     model, _ = load_model(SHIPPED)
     with pytest.raises(UserError):
-        ErrorRegression(model, backend="gpu")
-    with pytest.raises(UserError, match="precision 'float16'"):
-        ErrorRegression(model, precision="float16")
+        make_er(model, backend="gpu")
+    with pytest.raises(UserError, match="precision = 'float16'"):
+        make_er(model, precision="float16")
     with pytest.raises(UserError, match="float64 only"):
-        ErrorRegression(model, backend="reference", precision="float32")
-    er = ErrorRegression(model)
+        make_er(model, backend="reference", precision="float32")
+    er = make_er(model)
     with pytest.raises(UserError):
         er.step(np.array([0.0, np.nan, 0.0, 0.0]), 1.0)

@@ -6,6 +6,7 @@ import pytest
 
 from torobo_sim.human.plans import primitive_plan
 from torobo_sim.human.scripted import ScriptedHuman
+from torobo_sim.params import HumanParams
 from torobo_sim.motion.primitives import PERIOD, primitive_at
 from torobo_sim.robot import model as rm
 from torobo_sim.robot.controller import held_at_posture
@@ -22,7 +23,7 @@ def model():
 
 def _run(model, prim_robot, n_steps, human_prim=None, stiffness=400.0, robot_holds=False):
     d, c, q = held_at_posture(model)
-    h = ScriptedHuman(model, d, params={"stiffness": stiffness})
+    h = ScriptedHuman(model, d, HumanParams(stiffness=stiffness, damping=40.0, max_force=60.0, seed=0))
     h.reset()
     obs = rm.observed_dof_index(model)
     plan = primitive_plan(human_prim, n_steps) if human_prim else None
@@ -77,7 +78,8 @@ def test_force_is_a_proper_wrench_at_the_site(model):
     d = mujoco.MjData(model)
     d.qpos[:] = rm.hold_posture(model)
     mujoco.mj_forward(model, d)
-    h = ScriptedHuman(model, d, params={"stiffness": 400.0}, grasp_stiffness=0.0, grasp_damping=0.0)
+    h = ScriptedHuman(model, d, HumanParams(stiffness=400.0, damping=40.0, max_force=60.0, seed=0),
+                      grasp_stiffness=0.0, grasp_damping=0.0)
     h.reset()
     h.set_intention(np.array([0.5, 0.5, 0.5, 0.5]))
     h.physics_step(0)

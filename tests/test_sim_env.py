@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from torobo_sim.runner.kinesthetic import record
-from torobo_sim.env.protocol import load_protocol
+from torobo_sim.env.task import load_task
 from torobo_sim.env.sim import Simulation, SimulationDiverged, make_env
 from torobo_sim.errors import UserError
 from torobo_sim.motion.primitives import NAMES
@@ -17,7 +17,7 @@ CENTRE = denormalise(np.zeros(4))
 
 
 def _short(name, n):
-    p = load_protocol(TASKS_DIR / f"{name}.toml")
+    p = load_task(TASKS_DIR / f"{name}.toml")
     return dataclasses.replace(p, phases=p.phases[:n], primitives=p.primitives[:n])
 
 

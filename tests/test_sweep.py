@@ -17,13 +17,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import ray  # pinned (pyproject.toml): a broken Ray fails here, it is not skipped
 
 from torobo_sim import paths
 from torobo_sim.cli import main
 from torobo_sim.logs.index import read_index
 from torobo_sim.logs.reader import read_run
-
-ray = pytest.importorskip("ray")
 
 MODELS = [str(paths.MODELS_DIR / "pfsm_seed0.pt"), str(paths.MODELS_DIR / "pfsm_seed1.pt")]
 STEPS = 30
@@ -79,7 +78,10 @@ def test_eight_runs_give_an_index_of_eight_rows_and_the_values_of_run(swept, tmp
     assert len(only_outputs(out)) == 9
     row = next(r for r in rows if r["policy"] == "fixed-high" and r["human.stiffness"] == 800.0
                and r["model"] == "pfsm_seed1")
-    assert row["steps"] == STEPS and row["wall_s"] > 0 and row["n_samples_high"] >= 0
+    assert row["steps"] == STEPS and row["wall_s"] > 0 and row["switches"] == 0
+    # STEPS steps of Task 1 are free generation only (its first interaction is at step 100):
+    # no summary samples in either regime
+    assert row["n_samples_high"] == 0 and row["n_samples_low"] == 0
     again = tmp_path / "again.mcap"
     assert main(["run", "task1", "--model", MODELS[1], "--policy", "fixed-high", "--seed", "0", "--steps", str(STEPS),
                  "--set", "human.stiffness=800.0", "--out", str(again)]) == 0
@@ -335,22 +337,20 @@ def test_sweep_effects_pair_the_regimes_per_model_after_averaging_seeds(tmp_path
 
 
 def test_er_scale_multiplies_the_three_er_valued_parameters():
-    from torobo_sim.env.protocol import load_protocol
+    from torobo_sim.env.task import load_task
     from torobo_sim.errors import UserError
-    from torobo_sim.runner.closed_loop import apply_overrides
-
-    p = load_protocol(paths.TASKS_DIR / "task1.toml")
-    q = apply_overrides(p, {"regulation.er_scale": 2.0, "regulation.thr_high": 0.2})
-    assert q.regulation["thr_high"] == pytest.approx(0.4)
-    assert q.regulation["thr_low"] == pytest.approx(2 * p.regulation["thr_low"])
-    assert q.regulation["temp"] == pytest.approx(2 * p.regulation["temp"])
-    assert q.regulation["w_high"] == p.regulation["w_high"]
+    p = load_task(paths.TASKS_DIR / "task1.toml")
+    q = load_task(p, {"regulation.er_scale": 2.0, "regulation.thr_high": 0.2})
+    assert q.regulation.thr_high == pytest.approx(0.4)
+    assert q.regulation.thr_low == pytest.approx(2 * p.regulation.thr_low)
+    assert q.regulation.temp == pytest.approx(2 * p.regulation.temp)
+    assert q.regulation.w_high == p.regulation.w_high
     with pytest.raises(UserError, match="er_scale"):
-        apply_overrides(p, {"regulation.er_scale": -1.0})
+        load_task(p, {"regulation.er_scale": -1.0})
 
 
 def test_run_keys_count_numbers_by_value_and_differ_by_every_part():
-    from torobo_sim.runner.closed_loop import run_key
+    from torobo_sim.logs.metadata import run_key
 
     base = ("t", "m", "adaptive", 0, 30, {"human.stiffness": 400})
     assert run_key(*base) == run_key("t", "m", "adaptive", 0, 30, {"human.stiffness": 400.0})

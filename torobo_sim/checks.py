@@ -1,11 +1,9 @@
 """One validator for every value a user sets: the fields of a task file's sections and the
 ``--set SECTION.KEY=VALUE`` overrides go through ``Field.check`` / ``check_section``.
 
-A ``Field`` states a value's type, whether it must be given, its default and its range; each
-section's table of fields lives with the code that uses the values (``REGULATION_FIELDS`` in
-``pvrnn.regulator``, ``INFERENCE_FIELDS`` in ``pvrnn.inference``, ``HUMAN_FIELDS`` in
-``human.scripted``, ``CONTROLLER_FIELDS`` in ``robot.controller``, ``SENSOR_FIELDS`` in
-``robot.sensors``). Numbers must be finite; a violation is a one-line ``UserError`` naming the
+A ``Field`` states a value's type, whether it must be given, its default and its range; the five
+value sections' tables, and the frozen dataclass of each, live in ``torobo_sim.params``; the
+``[task]`` table's in ``torobo_sim.env.task``. Numbers must be finite; a violation is a one-line ``UserError`` naming the
 place (file or override), the section, the field and the value.
 """
 
@@ -21,7 +19,7 @@ REQUIRED = object()  # a field without a default must be given
 
 @dataclass(frozen=True)
 class Field:
-    """One field: ``kind`` float, int or str; ``low``/``high`` bounds (``*_open``: excluded);
+    """One field: ``kind`` float, int, str or bool; ``low``/``high`` bounds (``*_open``: excluded);
     ``choices`` for strings; ``default`` (``REQUIRED``: must be given; None: off)."""
 
     kind: type
@@ -41,6 +39,8 @@ class Field:
         """What a valid value is, in words: 'a finite number in (0, 4]'."""
         if self.kind is str:
             return f"one of {', '.join(self.choices)}"
+        if self.kind is bool:
+            return "true or false"
         what = "a finite number" if self.kind is float else "an integer"
         lo, hi = (_bound(b, self.kind) for b in (self.low, self.high))
         if lo is not None and hi is not None:
@@ -58,6 +58,10 @@ class Field:
             return None
         if self.kind is str:
             if not isinstance(value, str) or (self.choices and value not in self.choices):
+                raise ValueError
+            return value
+        if self.kind is bool:
+            if not isinstance(value, bool):
                 raise ValueError
             return value
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):

@@ -14,7 +14,7 @@ Blocks:
 - ``command-usage``: each subcommand's usage line, from its own argument parser;
 - ``step-fields``, ``states-fields``: the log's fields (``logs.schema``);
 - ``task-fields``: the fields of a task file's value sections and ``--set``, their types,
-  defaults and ranges (``env.protocol.SECTIONS``, the tables ``torobo_sim.checks`` validates by);
+  defaults and ranges (``params.SECTIONS``, the tables ``torobo_sim.checks`` validates by);
 - ``bench-SUITE``: a benchmark's figures, from ``docs/benchmarks/SUITE.json`` (the output of
   ``torobo-sim bench SUITE --json docs/benchmarks/SUITE.json``);
 - ``kernel-before-after``: the ER kernel's figures (``KERNEL_ROWS``) from ``docs/benchmarks/``
@@ -128,12 +128,14 @@ def states_fields_table() -> str:
 
 
 def task_fields_table() -> str:
-    from torobo_sim.env.protocol import SECTIONS
+    from torobo_sim.env.task import TASK_FIELDS
+    from torobo_sim.params import SECTIONS
 
     rows = []
-    for section, fields in SECTIONS.items():
+    tables = {"task": TASK_FIELDS, **{name: cls.FIELDS for name, cls in SECTIONS.items()}}
+    for section, fields in tables.items():
         for name, f in fields.items():
-            kind = {float: "number", int: "integer", str: "string"}[f.kind]
+            kind = {float: "number", int: "integer", str: "string", bool: "boolean"}[f.kind]
             default = "required" if f.required else "off" if f.default is None else f"`{f.default}`"
             rows.append((f"`[{section}]`", f"`{name}`", kind, default, _cell(f.expected()), f.unit))
     return _table(("section", "field", "type", "default", "valid values", "unit"), rows)

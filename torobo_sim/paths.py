@@ -12,5 +12,13 @@ MJCF_DIR = ROOT / "assets" / "mjcf"
 SCENE_XML = MJCF_DIR / "scene.xml"
 ROBOT_XML = MJCF_DIR / "torobo.xml"
 TASKS_DIR = ROOT / "tasks"
+
+
+def tasks_dir() -> Path:
+    """The folder of task files: ``TOROBO_SIM_TASKS`` if set (a folder of your own tasks),
+    else the checkout's tasks/. Read at each call, so a test can point it elsewhere."""
+    return Path(os.environ.get("TOROBO_SIM_TASKS") or TASKS_DIR)
+
+
 MODELS_DIR = ROOT / "models"
 ANALYSIS_DIR = ROOT / "analysis"

@@ -34,6 +34,7 @@ GOAL = 0.10
 def _timed_run(model, steps, out, live):
     """(wall, process CPU) ms per step over steps 2..N (the progress callback stamps each
     completed step)."""
+    from torobo_sim.env.task import default_task
     from torobo_sim.runner.closed_loop import run_episode
 
     stamps = {}
@@ -42,7 +43,8 @@ def _timed_run(model, steps, out, live):
         if done in (1, total):
             stamps[done] = (time.perf_counter(), time.process_time())
 
-    run_episode("task1", model, policy="adaptive", seed=0, steps=steps, out_path=out, live=live, progress=progress)
+    run_episode(default_task(), model, policy="adaptive", seed=0, steps=steps, out_path=out, live=live,
+                progress=progress)
     (w1, c1), (wn, cn) = stamps[1], stamps[steps]
     return 1e3 * (wn - w1) / (steps - 1), 1e3 * (cn - c1) / (steps - 1)
 

@@ -25,28 +25,30 @@ def run(quick: bool = False) -> dict:
     import torch
 
     from torobo_sim import paths
+    from torobo_sim.env.task import default_task
     from torobo_sim.runner.closed_loop import run_episode, run_lockstep
 
     torch.set_num_threads(1)
     steps = 300 if quick else 3000
     lock_steps = 100 if quick else 600
-    model = paths.MODELS_DIR / "pfsm_seed0.pt"
-    models = sorted(paths.MODELS_DIR.glob("pfsm_seed*.pt"))
+    task = default_task()
+    model = paths.MODELS_DIR / f"{task.data}_seed0.pt"
+    models = sorted(paths.MODELS_DIR.glob(f"{task.data}_seed*.pt"))
     f32 = {"inference.precision": LOCKSTEP_PRECISION}
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        res = run_episode("task1", model, policy="adaptive", seed=0, steps=steps,
+        res = run_episode(task, model, policy="adaptive", seed=0, steps=steps,
                           out_path=Path(tmp) / "bench.mcap")
         wall = time.perf_counter() - t0
         t0 = time.perf_counter()
-        run_episode("task1", model, policy="adaptive", seed=0, steps=steps, out_path=Path(tmp) / "f32.mcap",
+        run_episode(task, model, policy="adaptive", seed=0, steps=steps, out_path=Path(tmp) / "f32.mcap",
                     overrides=f32)
         wall32 = time.perf_counter() - t0
         size = (Path(tmp) / "bench.mcap").stat().st_size
         lock = {}
         for B in (1, 4, 8):
             t0 = time.perf_counter()
-            run_lockstep("task1", [models[b % len(models)] for b in range(B)], list(range(B)),
+            run_lockstep(task, [models[b % len(models)] for b in range(B)], list(range(B)),
                          [Path(tmp) / f"lock{B}_{b}.mcap" for b in range(B)], steps=lock_steps, overrides=f32)
             lock[str(B)] = (lock_steps / 10.0) / (time.perf_counter() - t0)
     sim_s = steps / 10.0
@@ -56,7 +58,7 @@ def run(quick: bool = False) -> dict:
            "lockstep_precision": LOCKSTEP_PRECISION, "lockstep_steps": lock_steps, "lockstep_x_real_time": lock,
            "lockstep_episodes_x_real_time": {b: int(b) * x for b, x in lock.items()},
            "lockstep4_x_real_time": lock["4"]}
-    print(f"Task 1, {steps} steps, model {model.name}, adaptive, default ER settings, {out['cpus']} CPU(s)")
+    print(f"{task.name}, {steps} steps, model {model.name}, adaptive, default ER settings, {out['cpus']} CPU(s)")
     print(f"  wall {wall:.1f} s for {sim_s:.0f} s of interaction: {out['x_real_time']:.1f}x real time "
           f"({out['ms_per_step']:.1f} ms per step; goal >= 15x), log {size / 1e6:.1f} MB")
     print(f"  the same with ER in float32: {out['x_real_time_float32']:.1f}x real time "

@@ -31,6 +31,13 @@ import torch
 FAST = "float32"  # the precision of ``fast_ms`` and the batched figures
 
 
+def _inference(precision: str):
+    """The default task's ER settings (``[inference]``) in ``precision``: what a run uses."""
+    from torobo_sim.env.task import default_task
+
+    return default_task().inference.replace(precision=precision)
+
+
 def _median_time(fn, repeats: int, warmup: int = 1) -> float:
     for _ in range(warmup):
         fn()
@@ -86,8 +93,8 @@ def _batched_steps(obs, T: int, repeats: int, precision: str) -> dict:
     models = [load_model(p)[0] for p in shipped] or [_model()[0]]
     out = {"batched_step_ms": {}, "batched_ratio_to_1": {}, "batched_ms_per_problem": {}}
     for B in (1, 4, 8):
-        ber = BatchedErrorRegression([ErrorRegression(models[b % len(models)], seed=b, precision=precision)
-                                      for b in range(B)])
+        settings = _inference(precision)
+        ber = BatchedErrorRegression([ErrorRegression(models[b % len(models)], settings, seed=b) for b in range(B)])
         t_idx = [0]
 
         def step():
@@ -106,7 +113,7 @@ def _batched_steps(obs, T: int, repeats: int, precision: str) -> dict:
 def run(quick: bool = False) -> dict:
     from torobo_sim.motion.primitives import generate_pfsm_dataset, render_cycles, sample_pfsm
     from torobo_sim.pvrnn.fast import FastWindow
-    from torobo_sim.pvrnn.inference import DEFAULT_ITERATIONS, PRECISIONS, ErrorRegression, reference_window
+    from torobo_sim.pvrnn.inference import PRECISIONS, ErrorRegression, reference_window
     from torobo_sim.pvrnn.train import Trainer
 
     torch.set_num_threads(1)
@@ -114,7 +121,8 @@ def run(quick: bool = False) -> dict:
     model, model_name = _model()
     m64 = model.double()
     rng = np.random.default_rng(0)
-    T = 100
+    settings = _inference("float64")
+    T = settings.window
     a = rng.normal(0, 0.3, (T, 12)); eps = rng.normal(size=(T, 6))
     x = render_cycles(sample_pfsm(5, rng))[:T]
     st = [np.zeros(60), np.zeros(60), np.zeros(30), np.zeros(30)]
@@ -135,7 +143,7 @@ def run(quick: bool = False) -> dict:
     def fast_iters(fast):
         def go():
             aa[:] = a
-            fast.optimise(aa, eps, x, st, False, (1.0, 1.0), n_it, 0.03)
+            fast.optimise(aa, eps, x, st, False, (1.0, 1.0), n_it, settings.lr)
         return go
 
     res = {"model": model_name, "window": T, "fast_precision": FAST}
@@ -149,8 +157,8 @@ def run(quick: bool = False) -> dict:
 
     # ER steps at the default iterations, window full, on PFSM observations
     obs = render_cycles(sample_pfsm(12, np.random.default_rng(1)))
-    ers = [ErrorRegression(model, seed=k) for k in range(4)]
-    er32 = ErrorRegression(model, seed=0, precision=FAST)
+    ers = [ErrorRegression(model, settings, seed=k) for k in range(4)]
+    er32 = ErrorRegression(model, _inference(FAST), seed=0)
     for t in range(T):
         for er in ers + [er32]:
             er.step(obs[t], 1.0)
@@ -166,7 +174,7 @@ def run(quick: bool = False) -> dict:
             er.step(obs[t_idx[0] % len(obs)], 1.0)
         t_idx[0] += 1
 
-    res["er_iterations"] = DEFAULT_ITERATIONS
+    res["er_iterations"] = settings.iterations
     res["er_step_ms"] = 1e3 * _median_time(er_step(ers[0]), 10 if quick else 40)
     res["er_step_float32_ms"] = 1e3 * _median_time(er_step(er32), 10 if quick else 40)
     res["four_models_step_ms"] = 1e3 * _median_time(four_steps, 5 if quick else 20)
@@ -189,7 +197,7 @@ def run(quick: bool = False) -> dict:
     print(f"{'  eager reference (model.py)':34s} {res['eager_reference_ms']:9.3f} {res['ratio_reference_over_fast']:8.1f}")
     print(f"{'  fast, float64 (numba, incl. Adam)':34s} {res['fast_float64_ms']:9.3f} {res['ratio_float64_over_fast']:8.1f}")
     print(f"{'  fast, float32 (numba, incl. Adam)':34s} {res['fast_ms']:9.3f} {1.0:8.1f}  (goal <= 0.21)")
-    print(f"ER step at {DEFAULT_ITERATIONS} iterations: {res['er_step_ms']:.2f} ms (float64), "
+    print(f"ER step at {settings.iterations} iterations: {res['er_step_ms']:.2f} ms (float64), "
           f"{res['er_step_float32_ms']:.2f} ms (float32)")
     print(f"4 models, one step each (sequential): {res['four_models_step_ms']:.2f} ms "
           f"({res['four_models_steps_per_s']:.1f} steps/s)")

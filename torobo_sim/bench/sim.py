@@ -20,13 +20,14 @@ def _loop(which: str, n_net: int) -> float:
     import mujoco
 
     from torobo_sim.human.plans import primitive_plan
+    from torobo_sim.env.task import default_task
     from torobo_sim.human.scripted import ScriptedHuman
     from torobo_sim.robot import model as rm
     from torobo_sim.robot.controller import held_at_posture
 
     m = rm.load_model()
     d, ctrl, q = held_at_posture(m)
-    human = ScriptedHuman(m, d)
+    human = ScriptedHuman(m, d, default_task().human)  # the human the default task runs
     human.reset()
     plan = primitive_plan("B", n_net)
     step1, step2, step = mujoco.mj_step1, mujoco.mj_step2, mujoco.mj_step
@@ -58,13 +59,12 @@ def _loop(which: str, n_net: int) -> float:
 
 def _env_loop(n_net: int) -> float:
     """The same full loop through the dm_control Environment (TimeStep wrapping included)."""
-    from torobo_sim.env.protocol import make_protocol
     from torobo_sim.env.sim import make_env
+    from torobo_sim.env.task import default_task, make_task
     from torobo_sim.robot.joints import denormalise
 
-    protocol = make_protocol("bench", ["interaction"] * n_net, ["B"] * n_net,
-                             {"stiffness": 400.0, "damping": 40.0, "max_force": 60.0, "seed": 0})
-    env = make_env(protocol)
+    task = make_task("bench", ["interaction"] * n_net, ["B"] * n_net, default_task().human)
+    env = make_env(task)
     env.reset()
     action = denormalise(np.zeros(4))
     t0 = time.perf_counter()

@@ -28,10 +28,10 @@ OVERHEAD_GOAL_S = 2.0
 
 def _plans(folder: Path, n: int, steps: int, seed0: int):
     from torobo_sim import paths
-    from torobo_sim.env.protocol import load_protocol
+    from torobo_sim.env.task import default_task
     from torobo_sim.runner.sweep_spec import make_run
 
-    protocol = load_protocol(paths.TASKS_DIR / "task1.toml")
+    protocol = default_task()
     model = paths.MODELS_DIR / "pfsm_seed0.pt"
     return [make_run(protocol, model, "adaptive", seed0 + i, steps, {}, folder / f"r{seed0 + i}.mcap")
             for i in range(n)]

@@ -30,6 +30,7 @@ def run(args):
     from torobo_sim.analysis.figures import timeseries_figure
     from torobo_sim.analysis.inputs import load_run
     from torobo_sim.commands._live import live_sinks
+    from torobo_sim.env.task import default_task
     from torobo_sim.errors import UserError
     from torobo_sim.fileio import check_output_path
     from torobo_sim.runner.closed_loop import run_episode
@@ -41,14 +42,15 @@ def run(args):
     created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
     try:
-        log_path = check_output_path(out / "task1_demo.mcap", args.force)
-        fig_path = check_output_path(out / "task1_demo.png", args.force)
-        model = Path(args.model) if args.model else paths.MODELS_DIR / "pfsm_seed0.pt"
+        task = default_task()
+        log_path = check_output_path(out / f"{task.name}_demo.mcap", args.force)
+        fig_path = check_output_path(out / f"{task.name}_demo.png", args.force)
+        model = Path(args.model) if args.model else paths.MODELS_DIR / f"{task.data}_seed0.pt"
         live = live_sinks(args)
-        print(f"torobo-sim demo: Task 1, first {args.steps} steps, model {model}, adaptive meta-prior")
+        print(f"torobo-sim demo: {task.name}, first {args.steps} steps, model {model}, adaptive meta-prior")
         t0 = time.perf_counter()
-        with step_progress("task1") as progress:
-            res = run_episode("task1", model, policy="adaptive", seed=args.seed, steps=args.steps,
+        with step_progress(task.name) as progress:
+            res = run_episode(task, model, policy="adaptive", seed=args.seed, steps=args.steps,
                               out_path=log_path, force=args.force, progress=progress, live=live)
     except UserError:
         if created and not any(out.iterdir()):  # refused before writing: leave no empty folder

@@ -33,15 +33,14 @@ def run(args):
     from tqdm import tqdm
 
     from torobo_sim.commands.run import parse_seeds
-    from torobo_sim.env.protocol import load_protocol
+    from torobo_sim.env.task import load_task, resolve_task
     from torobo_sim.errors import UserError
     from torobo_sim.fileio import check_output_path, refuse_same
     from torobo_sim.runner import learn_policy as lp
-    from torobo_sim.runner.closed_loop import resolve_task
     from torobo_sim.runner.experiment import find_models
 
     out = check_output_path(Path(args.out), args.force)
-    protocol = load_protocol(resolve_task(args.task))
+    protocol = load_task(args.task)
     models = find_models(protocol, args.models)
     seeds = parse_seeds(args.train_seeds, lp.TRAIN_SEEDS)
     refuse_same(out, resolve_task(args.task), *models)

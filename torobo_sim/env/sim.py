@@ -1,7 +1,7 @@
 """The dm_control task loop: robot (impedance controller) + scripted human, driven by a
-protocol. One environment step = one network step (10 Hz) = 50 physics steps (500 Hz).
+task (``torobo_sim.env.task``). One environment step = one network step (10 Hz) = 50 physics steps (500 Hz).
 
-``make_env(protocol, ...)`` returns a ``dm_control.rl.control.Environment``:
+``make_env(task, ...)`` returns a ``dm_control.rl.control.Environment``:
 
 - action: the 4 target angles (rad) of ``OBSERVED_JOINTS``, clipped to the joint limits;
   the other 12 joints hold the MJCF's ``hold`` keyframe;
@@ -35,13 +35,12 @@ from numba import njit
 from dm_control.rl import control
 from dm_env import specs
 
-from torobo_sim.checks import check_section
 from torobo_sim.errors import UserError
 from torobo_sim.human.plans import schedule_plan
 from torobo_sim.human.scripted import ScriptedHuman
 from torobo_sim.paths import SCENE_XML
 from torobo_sim.robot import model as rm
-from torobo_sim.robot.controller import CONTROLLER_FIELDS, ImpedanceController
+from torobo_sim.robot.controller import ImpedanceController
 from torobo_sim.robot.joints import OBSERVED_JOINTS
 
 
@@ -105,7 +104,8 @@ def _state_fault(qpos, qvel, qadr, lo, hi, margin, warnings, bad, bad0) -> int:
 class Observation:
     step: int                 # network steps completed
     time: float               # simulated s
-    q: np.ndarray             # (4,) rad, OBSERVED_JOINTS order
+    q: np.ndarray             # (4,) rad, OBSERVED_JOINTS order: the true angles
+    q_seen: np.ndarray        # (4,) rad: what the joint sensors read (q itself with ideal sensors)
     qdot: np.ndarray          # (4,) rad/s, OBSERVED_JOINTS order
     excess_torque: float      # N*m
     human_force: np.ndarray   # (2,) N
@@ -182,28 +182,30 @@ class ToroboPhysics(dm_mujoco.Physics):
 
 
 class ToroboTask(control.Task):
-    """The protocol as a dm_control Task (see the module docstring)."""
+    """The task as a dm_control Task (see the module docstring). ``task``: a
+    ``torobo_sim.env.task.Task`` (its schedule, ``human`` and ``controller`` sections);
+    ``human``: optional factory ``human(model, data, scripted) -> human`` of the human that
+    acts on the arms, given the task's scripted human (which it may keep as a second hand);
+    default the scripted human itself. A human has ``reset``, ``set_intention``,
+    ``physics_step``, ``force_sum`` and ``site_ids`` (``torobo_sim.human.scripted``)."""
 
-    def __init__(self, protocol, human_seed: int | None = None, kinesthetic: bool = False,
-                 human_params: dict | None = None, gain_scale: float = 1.0):
-        self.protocol = protocol
+    def __init__(self, task, human_seed: int | None = None, kinesthetic: bool = False, human=None):
+        self.spec = task
         self.kinesthetic = bool(kinesthetic)
-        hp = dict(protocol.human)
-        hp.update(human_params or {})
-        self.human_params = hp
-        self.gain_scale = check_section("", "controller", {"gain_scale": gain_scale}, CONTROLLER_FIELDS)["gain_scale"]
-        self.human_seed = int(hp.get("seed", 0) if human_seed is None else human_seed)
-        self.n_steps = protocol.total_steps
-        self.plan, self.labels = schedule_plan(protocol.primitives, seed=self.human_seed)
+        self.make_human = human
+        self.gain_scale = float(task.controller.gain_scale)
+        self.human_seed = int(task.human.seed if human_seed is None else human_seed)
+        self.n_steps = task.total_steps
+        self.plan, self.labels = schedule_plan(task.primitives, seed=self.human_seed)
         self.step_index = 0
         self._excess = 0.0
         self._bound = None
 
     # --- schedule -------------------------------------------------------------------
     def schedule(self, t: int) -> tuple[str, str]:
-        """(phase, imposed primitive) of network step t ('free', '' beyond the protocol)."""
+        """(phase, imposed primitive) of network step t ('free', '' beyond the schedule)."""
         if 0 <= t < self.n_steps:
-            return self.protocol.phases[t], str(self.labels[t])
+            return self.spec.phases[t], str(self.labels[t])
         return "free", ""
 
     def intention(self, t: int) -> np.ndarray:
@@ -223,7 +225,8 @@ class ToroboTask(control.Task):
             self.controller.kd *= self.gain_scale
             if self.kinesthetic:
                 self.controller.set_gains_observed(0.0, 0.0)
-            self.human = ScriptedHuman(m, d, params={k: v for k, v in self.human_params.items() if k != "seed"})
+            self.scripted = ScriptedHuman(m, d, self.spec.human)
+            self.human = self.scripted if self.make_human is None else self.make_human(m, d, self.scripted)
             physics.bind(self.controller, self.human)
             self._obs_q = rm.joint_qpos_index(m, OBSERVED_JOINTS)
             self._obs_v = rm.joint_dof_index(m, OBSERVED_JOINTS)
@@ -297,33 +300,40 @@ def make_physics() -> ToroboPhysics:
     return physics
 
 
-def make_env(protocol, human_seed: int | None = None, kinesthetic: bool = False,
-             human_params: dict | None = None, gain_scale: float = 1.0) -> control.Environment:
-    """dm_control Environment for ``protocol`` (one step = one network step = 50 physics
-    steps). ``kinesthetic``: Kp = Kd = 0 on the observed joints (gravity compensation only)."""
-    task = ToroboTask(protocol, human_seed=human_seed, kinesthetic=kinesthetic, human_params=human_params,
-                      gain_scale=gain_scale)
-    return control.Environment(make_physics(), task, n_sub_steps=rm.SUBSTEPS)
+def make_env(task, human_seed: int | None = None, kinesthetic: bool = False, human=None) -> control.Environment:
+    """dm_control Environment for ``task`` (one step = one network step = 50 physics
+    steps). ``kinesthetic``: Kp = Kd = 0 on the observed joints (gravity compensation only);
+    ``human``: as ``ToroboTask``'s."""
+    return control.Environment(make_physics(), ToroboTask(task, human_seed=human_seed, kinesthetic=kinesthetic,
+                                                          human=human), n_sub_steps=rm.SUBSTEPS)
 
 
 class Simulation:
     """The same loop as ``make_env`` for the runner / recorder: ``reset()``, ``step(q)``,
-    ``schedule(t)``, ``link_poses()``, ``geometry()``."""
+    ``schedule(t)``, ``link_poses()``, ``geometry()``. ``sensors``: the joint sensors the
+    network reads through (``robot.sensors.JointSensors``; None: ideal), read once per
+    observation into ``Observation.q_seen``; ``human``: as ``ToroboTask``'s."""
 
     network_hz = 1.0 / rm.NETWORK_DT
     physics_hz = 1.0 / rm.PHYSICS_DT
     observed_joints = OBSERVED_JOINTS
 
-    def __init__(self, protocol, human_seed: int | None = None, kinesthetic: bool = False,
-                 human_params: dict | None = None, gain_scale: float = 1.0):
+    def __init__(self, task, human_seed: int | None = None, sensors=None, kinesthetic: bool = False, human=None):
         self.physics = make_physics()
-        self.task = ToroboTask(protocol, human_seed=human_seed, kinesthetic=kinesthetic, human_params=human_params,
-                               gain_scale=gain_scale)
+        self.sensors = sensors
+        self.task = ToroboTask(task, human_seed=human_seed, kinesthetic=kinesthetic, human=human)
         self.task.bind(self.physics)
+
+    @property
+    def human(self):
+        """The human acting on the arms (the scripted one unless another was injected)."""
+        return self.task.human
 
     def _observation(self) -> Observation:
         o = self.task.get_observation(self.physics)
-        return Observation(step=self.task.step_index, time=float(self.physics.data.time), q=o["q_obs"], qdot=o["qdot_obs"],
+        q, t = o["q_obs"], self.task.step_index
+        return Observation(step=t, time=float(self.physics.data.time), q=q,
+                           q_seen=q if self.sensors is None else self.sensors.read(q, t), qdot=o["qdot_obs"],
                            excess_torque=float(o["excess_torque"]), human_force=o["human_force"],
                            human_force_vec=o["human_force_vec"], hand_pos=o["hand_pos"])
 

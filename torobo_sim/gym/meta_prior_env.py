@@ -1,12 +1,12 @@
-"""``torobo_sim/MetaPrior-Task1-v0`` .. ``Task3-v0``: choosing the PV-RNN's meta-prior w as a
-Gymnasium env, for learning a regulation policy.
+"""``torobo_sim/MetaPrior-<Task>-v0`` (one per task file): choosing the PV-RNN's meta-prior w as
+a Gymnasium env, for learning a regulation policy.
 
 The env is the closed loop of ``torobo-sim run`` with the regulator taken out: it is built by
-``runner.closed_loop.build_episode`` (the same checks, seeds, simulation, error regression and
-sensors) and steps with ``runner.step`` (``er_step``, ``step_record``) and
-``closed_loop.consequence``, so ``env.unwrapped.rows`` holds the episode's log rows as
-``torobo-sim run`` writes them (``p_switch`` NaN: no regulator drew a transition). The agent takes the regulator's place: after the error regression of step t it
-sees what the regulator reads and chooses w_{t+1}.
+``runner.episode.build_episode`` (the same checks, seeds, simulation, sensors and error
+regression) and runs the same step (``Episode.step`` with the agent's w), so
+``env.unwrapped.rows`` holds the episode's log rows as ``torobo-sim run`` writes them
+(``p_switch`` NaN: no regulator drew a transition). The agent takes the regulator's place:
+after the error regression of step t it sees what the regulator reads and chooses w_{t+1}.
 
 - ``reset(seed=S)``: the run seed S (human ``human.seed + S``, inference S + 1, sensors
   S + 2, as ``torobo-sim run --seed S``); step 0 runs under ``w0`` (default the task file's
@@ -48,8 +48,9 @@ import numpy as np
 from gymnasium import spaces
 
 from torobo_sim import paths
+from torobo_sim.env.task import default_task, load_task
 from torobo_sim.errors import UserError
-from torobo_sim.gym.task_env import episode_length, episode_seed, load_task
+from torobo_sim.gym.task_env import episode_length, episode_seed
 
 PRED_ERROR_WEIGHT = 100.0  # lambda, N*m per normalised unit of prediction error
 OBSERVATION_FIELDS = ("E_r", "recon_error", "kl_l1", "kl_l2", "w")
@@ -61,9 +62,9 @@ def meta_prior_reward(excess_torque: float, pred_error: float, weight: float = P
     return -float(excess_torque) - float(weight) * float(pred_error)
 
 
-def default_model(protocol):
+def default_model(task):
     """The shipped model ``models/<data>_seed0.pt`` for the task's training data."""
-    return paths.MODELS_DIR / f"{protocol.data}_seed0.pt"
+    return paths.MODELS_DIR / f"{task.data}_seed0.pt"
 
 
 class MetaPriorEnv(gymnasium.Env):
@@ -71,22 +72,18 @@ class MetaPriorEnv(gymnasium.Env):
 
     metadata = {"render_modes": []}
 
-    def __init__(self, task="task1", model=None, max_steps: int | None = None, overrides: dict | None = None,
+    def __init__(self, task=None, model=None, max_steps: int | None = None, overrides: dict | None = None,
                  pred_error_weight: float = PRED_ERROR_WEIGHT, reward_fn: Callable[[dict], float] | None = None,
                  w0: float | str | None = None):
-        from torobo_sim.pvrnn.regulator import RegulationParams
-
-        self.task = task
-        self.overrides = dict(overrides or {})
-        self.protocol = load_task(task, self.overrides)[0]
-        self.model = default_model(self.protocol) if model is None else model
-        self.max_steps = episode_length(max_steps, self.protocol)
+        self.task = load_task(default_task() if task is None else task, overrides)
+        self.model = default_model(self.task) if model is None else model
+        self.max_steps = episode_length(max_steps, self.task)
         if not (isinstance(pred_error_weight, (int, float)) and math.isfinite(pred_error_weight)):
             raise UserError(f"pred_error_weight = {pred_error_weight!r}: expected a finite number")
         self.pred_error_weight = float(pred_error_weight)
         self.reward_fn = reward_fn
-        self.params = RegulationParams(**self.protocol.regulation)
-        self.window = int(self.protocol.inference["window"])
+        self.params = self.task.regulation
+        self.window = self.task.inference.window
         self.w0 = self._initial_w(w0)
         lo, hi = math.log(self.params.w_low), math.log(self.params.w_high)
         self.action_space = spaces.Box(lo, hi, shape=(1,), dtype=np.float64)
@@ -95,6 +92,11 @@ class MetaPriorEnv(gymnasium.Env):
                                             np.array([inf, inf, inf, inf, self.params.w_high]), dtype=np.float64)
         self._ep = None
         self.rows: list[dict] = []  # the episode's log rows, one per network step
+
+    @property
+    def protocol(self):
+        """The task (``env.task.Task``)."""
+        return self.task
 
     def _initial_w(self, w0) -> float:
         p = self.params
@@ -110,33 +112,11 @@ class MetaPriorEnv(gymnasium.Env):
         return float(w0)
 
     # --- one row -----------------------------------------------------------------------
-    def _regime(self, w: float) -> str:
-        from torobo_sim.pvrnn.regulator import regime_threshold
-
-        return "high" if w >= regime_threshold(self.params) else "low"
-
     def _run_row(self, w: float):
-        """Row t: ER on the X_t already read under ``w``, its target through one env step, X_{t+1} read."""
-        import dataclasses
-
-        from torobo_sim.runner.closed_loop import consequence
-        from torobo_sim.runner.step import er_step, step_record
-
-        ep, t = self._ep, self._t
-        inf = er_step(ep.er, self._x, w, self._regime(w))
-        signal = self._signal.read(inf.res.recon_error_avg, inf.res.recon_error)
-        inf = dataclasses.replace(inf, signal=signal, switched=self._last_regime not in (None, inf.regime))
-        phase, primitive = ep.sim.schedule(t)
-        row = step_record(t, self._obs, phase, primitive, self._q_seen, self._x, inf, ep.er.iterations,
-                          ep.sim.intention(t))
-        self._obs = ep.sim.step(inf.q_target)
-        self._q_seen = ep.sensors.read(self._obs.q, t + 1)
-        self._x = _normalise(self._q_seen)
-        row.update(consequence(row, self._obs, self._x))
-        self._last_regime = inf.regime
-        self._t += 1
+        """Row t: the episode's step under ``w`` (ER on X_t, its target through one env step, X_{t+1} read)."""
+        row = self._ep.step(w=w)
         self.rows.append(row)
-        obs = np.array([signal, inf.res.recon_error, inf.res.kl[0], inf.res.kl[1], w], dtype=np.float64)
+        obs = np.array([row["regulator_input"], row["recon_error"], row["kl_l1"], row["kl_l2"], w], dtype=np.float64)
         return obs, row
 
     def _reward(self, row: dict) -> float:
@@ -146,20 +126,14 @@ class MetaPriorEnv(gymnasium.Env):
 
     # --- Gymnasium API -------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        from torobo_sim.pvrnn.regulator import ErrorSignal
-        from torobo_sim.runner.closed_loop import build_episode
+        from torobo_sim.runner.episode import build_episode
 
         super().reset(seed=seed)
         self.seed_ = episode_seed(self, seed)
         w0 = self._initial_w((options or {}).get("w0", self.w0))
-        self._ep = build_episode(self.task, self.model, seed=self.seed_, steps=self.max_steps,
-                                 overrides=self.overrides)
-        self._signal = ErrorSignal(self.params.er_signal, self.window)
-        self._t, self._last_regime = 0, None
+        self._ep = build_episode(self.task, self.model, seed=self.seed_, steps=self.max_steps, regulated=False)
         self.rows = []
-        self._obs = self._ep.sim.reset()
-        self._q_seen = self._ep.sensors.read(self._obs.q, 0)
-        self._x = _normalise(self._q_seen)
+        self._ep.reset()
         obs, row = self._run_row(w0)
         return obs, {**_info(row, self.seed_), "reward_row0": self._reward(row)}
 
@@ -168,13 +142,13 @@ class MetaPriorEnv(gymnasium.Env):
 
         if self._ep is None:
             raise gymnasium.error.ResetNeeded("call reset() before step()")
-        if self._t >= self.max_steps:
+        if self._ep.finished:
             raise gymnasium.error.ResetNeeded("the episode has ended; call reset()")
         log_w = float(np.asarray(action, dtype=np.float64).reshape(-1)[0])
         if not math.isfinite(log_w):
             raise UserError(f"action log w = {log_w!r}: expected a finite number")
         obs, row = self._run_row(meta_prior_from_log(log_w, self.params))
-        return obs, self._reward(row), False, self._t >= self.max_steps, _info(row, self.seed_)
+        return obs, self._reward(row), False, self._ep.finished, _info(row, self.seed_)
 
 
 def _info(row: dict, seed: int) -> dict:
@@ -182,12 +156,6 @@ def _info(row: dict, seed: int) -> dict:
     return {"step": row["step"], "phase": row["phase"], "primitive": row["primitive"],
             "excess_torque": row["excess_torque"], "pred_error": row["pred_error"],
             "human_force": row["human_force"], "seed": seed}
-
-
-def _normalise(q):
-    from torobo_sim.robot.joints import normalise
-
-    return normalise(q)
 
 
 class RegulatorRule:
@@ -205,10 +173,9 @@ class RegulatorRule:
 
     def __init__(self, env: gymnasium.Env, policy: str = "adaptive", seed: int = 0):
         from torobo_sim.pvrnn.regulator import MetaPriorRegulator
-        from torobo_sim.runner.closed_loop import episode_seeds
 
         base = env.unwrapped
-        regulator_seed = episode_seeds(seed, base.protocol)["regulator"]
+        regulator_seed = base.task.seeds(seed)["regulator"]
         self.regulator = MetaPriorRegulator(base.params, policy=policy, seed=regulator_seed, window=base.window)
         self.policy = policy
         self.w0 = self.regulator.w  # the w of step 0 under this policy (fixed-low: w_L)

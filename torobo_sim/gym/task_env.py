@@ -1,15 +1,15 @@
-"""``torobo_sim/Task1-v0`` .. ``Task3-v0``: the robot and the scripted human as a Gymnasium env.
+"""``torobo_sim/<Task>-v0`` (one per task file): the robot and the scripted human as a Gymnasium env.
 
 One step = one network step (0.1 s) = 50 physics steps of the impedance-controlled robot,
-the human acting as the task file's schedule says (``torobo_sim.env.sim.Simulation``, the
-loop ``torobo-sim run`` uses).
+the human acting as the task file's schedule says (the simulation of ``torobo-sim run``,
+built by the same ``runner.episode.build_simulation``: the same seeds and joint sensors).
 
 - action: Box [-1, 1]^4, float64: the normalised target angles of the 4 observed joints
   (left shoulder, left elbow, right shoulder, right elbow; ``robot.joints.denormalise`` maps
   them to radians, the controller clips them to the joint limits). The other 12 joints hold
   their posture.
-- observation: Box, float64, 11 values (``OBSERVATION_FIELDS``): joint angles (4, rad),
-  joint velocities (4, rad/s), the excess torque of the step (N*m) and the human's force at
+- observation: Box, float64, 11 values (``OBSERVATION_FIELDS``): joint angles as the
+  joint sensors read them (4, rad; the task's ``[sensor]``, ideal by default), joint velocities (4, rad/s), the excess torque of the step (N*m) and the human's force at
   each wrist (2, N), all at the end of the step.
 - reward: ``reward_fn(info)`` if given, else -excess torque (N*m): the torque the controller
   spends against the human's imposed motion.
@@ -37,15 +37,6 @@ OBSERVATION_FIELDS = ("q_l_shoulder", "q_l_elbow", "q_r_shoulder", "q_r_elbow",
                       "excess_torque", "human_force_left", "human_force_right")
 
 
-def load_task(task, overrides: dict | None):
-    """(protocol, controller options, sensor options) of a task name or file, with
-    ``{"section.key": value}`` overrides checked as ``torobo-sim run --set`` checks them."""
-    from torobo_sim.env.protocol import load_protocol
-    from torobo_sim.runner.closed_loop import resolve_task, split_overrides
-
-    return split_overrides(load_protocol(resolve_task(task)), dict(overrides or {}))
-
-
 def episode_length(max_steps, protocol) -> int:
     total = protocol.total_steps if max_steps is None else max_steps
     if isinstance(total, bool) or not isinstance(total, (int, np.integer)) or total < 2:
@@ -68,10 +59,12 @@ class TaskEnv(gymnasium.Env):
 
     metadata = {"render_modes": []}
 
-    def __init__(self, task="task1", max_steps: int | None = None, overrides: dict | None = None,
+    def __init__(self, task=None, max_steps: int | None = None, overrides: dict | None = None,
                  reward_fn: Callable[[dict], float] | None = None):
-        self.protocol, self._controller, _sensor = load_task(task, overrides)
-        self.max_steps = episode_length(max_steps, self.protocol)
+        from torobo_sim.env.task import default_task, load_task
+
+        self.task = load_task(default_task() if task is None else task, overrides)
+        self.max_steps = episode_length(max_steps, self.task)
         self.reward_fn = reward_fn
         self.action_space = spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float64)
         inf = np.inf
@@ -81,17 +74,20 @@ class TaskEnv(gymnasium.Env):
         self._t = 0
         self.seed_ = None
 
+    @property
+    def protocol(self):
+        """The task (``env.task.Task``)."""
+        return self.task
+
     def _observe(self, obs) -> np.ndarray:
-        return np.concatenate([obs.q, obs.qdot, [obs.excess_torque], obs.human_force]).astype(np.float64)
+        return np.concatenate([obs.q_seen, obs.qdot, [obs.excess_torque], obs.human_force]).astype(np.float64)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        from torobo_sim.runner import environment
-        from torobo_sim.runner.closed_loop import episode_seeds
+        from torobo_sim.runner.episode import build_simulation, check_seed
 
         super().reset(seed=seed)
         self.seed_ = episode_seed(self, seed)
-        human_seed = episode_seeds(self.seed_, self.protocol)["human"]
-        self._sim = environment.make(self.protocol, human_seed, controller=self._controller)
+        self._sim = build_simulation(self.task, check_seed(self.seed_))
         self._t = 0
         obs = self._sim.reset()
         return self._observe(obs), {"step": -1, "seed": self.seed_}

@@ -39,19 +39,9 @@ import mujoco
 import numpy as np
 from numba import njit
 
-from torobo_sim.checks import Field, check_section
+from torobo_sim.params import HumanParams
 from torobo_sim.robot import model as rm
 
-# The human's parameters and their defaults (task files set them in [human]; see docs/calibration.md
-# "The human" for the reason of each value).
-DEFAULTS = {
-    "stiffness": 400.0,        # K, N/m: arm impedance of a person holding a forearm
-    "damping": 40.0,           # D, N*s/m
-    "max_force": 60.0,         # F_max, N per hand
-    "integral_gain": 0.0,      # K_I, 1/(m*s): effort gain while the arm lags (0: off)
-    "reaction_delay": 0.0,     # tau_r, s: delay of that effort
-    "integral_time": 1.0,      # tau_I, s: relaxation of that effort
-}
 GRASP_STIFFNESS = 80.0     # N*m/rad, orientation spring of the grasp
 GRASP_DAMPING = 6.0        # N*m*s/rad
 GRASP_MAX_TORQUE = 20.0     # N*m
@@ -137,41 +127,19 @@ def _human_kernel(k, substeps, dt, active, site_xpos, xipos, xmat, cvel, site_id
         delay_pos[0] = (slot + 1) % n_buf
 
 
-# The [human] fields of a task file (``torobo_sim.checks``): ``DEFAULTS`` for the optional
-# ones; the bounds keep the arm's spring-damper and force within what a person exerts, and
-# the reaction delay's buffer (one entry per physics step) small.
-HUMAN_FIELDS = {
-    "stiffness": Field(float, low=0.0, high=5000.0, unit="N/m"),
-    "damping": Field(float, low=0.0, high=500.0, unit="N*s/m"),
-    "max_force": Field(float, low=0.0, high=1000.0, unit="N"),
-    "seed": Field(int, low=0, high=2**31 - 1),
-    "integral_gain": Field(float, default=DEFAULTS["integral_gain"], low=0.0, high=1e5, unit="1/(m*s)"),
-    "reaction_delay": Field(float, default=DEFAULTS["reaction_delay"], low=0.0, high=2.0, unit="s"),
-    "integral_time": Field(float, default=DEFAULTS["integral_time"], low=0.0, high=100.0, low_open=True, unit="s"),
-}
-
-
-def check_human_params(params: dict, where: str = "") -> dict:
-    """The human's parameters (``DEFAULTS`` filled in; ``seed`` allowed but not returned) as
-    floats in their ranges (``HUMAN_FIELDS``); a one-line UserError names the field and value."""
-    fields = {k: Field(f.kind, default=DEFAULTS.get(k, 0), low=f.low, high=f.high, low_open=f.low_open)
-              for k, f in HUMAN_FIELDS.items()}
-    out = check_section(where, "human", dict(params), fields)
-    out.pop("seed")
-    return out
-
-
 class ScriptedHuman:
     """The human acting on one MjData. Per network step call ``set_intention(x)`` (x: the
     intended normalised observed-joint angles at the end of the step, or None to let go);
-    per physics step call ``physics_step(k)`` after ``mj_step1``. ``params``: the [human]
-    fields of ``DEFAULTS`` (checked by ``check_human_params``)."""
+    per physics step call ``physics_step(k)`` after ``mj_step1``. ``params``: the task's
+    ``[human]`` (``torobo_sim.params.HumanParams``; its ``seed`` seeds the schedule, not this)."""
 
-    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, params: dict | None = None,
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, params: HumanParams,
                  grasp_stiffness: float = GRASP_STIFFNESS, grasp_damping: float = GRASP_DAMPING,
                  grasp_max_torque: float = GRASP_MAX_TORQUE):
-        p = check_human_params(params or {})
-        self.params = p
+        if not isinstance(params, HumanParams):
+            raise TypeError(f"ScriptedHuman: params must be HumanParams, got {type(params).__name__}")
+        self.params = params
+        p = params.as_dict()
         self.model, self.data = model, data
         self.stiffness, self.damping, self.max_force = p["stiffness"], p["damping"], p["max_force"]
         self.gains = np.array([p["stiffness"], p["damping"], p["max_force"], p["integral_gain"],

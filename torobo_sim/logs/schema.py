@@ -15,7 +15,7 @@ Channels of one run's MCAP file:
 Metadata record ``run``: config, task file, seeds, model checksums, package version,
 ``log_schema`` (``LOG_SCHEMA``) and ``metadata_sha256``, the checksum of the record's other
 fields (``metadata_checksum``), checked on read. Optional records: ``interrupted`` (the run
-was stopped by a signal), ``recovered`` (the log was rebuilt from a killed run's partial file
+ended before its planned steps: ``interrupted_record``), ``recovered`` (the log was rebuilt from a killed run's partial file
 by ``torobo-sim recover``; its step count).
 
 Row t of ``/torobo/step`` is the network step t: what the network saw and decided at t
@@ -43,8 +43,20 @@ JOINTS_TOPIC = "/torobo/joints"
 RUN_METADATA = "run"
 GEOMETRY_METADATA = "geometry"  # {"geoms": [geom dict, ...]}: the robot's geoms in body frames
 INTERRUPTED_METADATA = "interrupted"
+# Why a run ended before its planned steps (the ``reason`` of ``interrupted_record``).
+INTERRUPT_REASONS = ("signal", "stopped", "viewer closed", "diverged")
 RECOVERED_METADATA = "recovered"
 METADATA_CHECKSUM = "metadata_sha256"
+
+
+def interrupted_record(reason: str, completed_steps: int, signal: str = "", detail: str = "") -> dict:
+    """The one ``interrupted`` record, whichever driver ran: ``reason`` (``INTERRUPT_REASONS``:
+    a signal, a sweep's stop, the viewer closed, the simulation diverged), ``signal`` (its
+    name, e.g. SIGINT, or ""), ``completed_steps`` (rows written) and ``detail`` (e.g. the
+    divergence's message)."""
+    if reason not in INTERRUPT_REASONS:
+        raise ValueError(f"interrupt reason {reason!r}: expected one of {INTERRUPT_REASONS}")
+    return {"reason": reason, "signal": signal, "completed_steps": str(int(completed_steps)), "detail": detail}
 
 
 def metadata_checksum(fields: dict) -> str:
@@ -77,7 +89,7 @@ STEP_FIELDS = (
     ("recon_error_avg", F.TYPE_DOUBLE, _SCALAR, "E_r(t): window mean of recon_error"),
     ("kl_l1", F.TYPE_DOUBLE, _SCALAR, "raw KL, bottom layer, newest step"),
     ("kl_l2", F.TYPE_DOUBLE, _SCALAR, "raw KL, top layer, newest step"),
-    ("pred_error", F.TYPE_DOUBLE, _SCALAR, "mean |x_pred - X_{t+1}| over 4 dims (NaN on the last step)"),
+    ("pred_error", F.TYPE_DOUBLE, _SCALAR, "mean |x_pred - X_{t+1}| over 4 dims (X_{t+1} is read after this row's env step: every row has one, the last too)"),
     ("excess_torque", F.TYPE_DOUBLE, _SCALAR, "controller excess torque over the env step that executed this row's target (N*m)"),
     ("human_force", F.TYPE_DOUBLE, _SCALAR, "sum of the human's force magnitudes at both wrists over that env step (N)"),
     ("human_force_vec", F.TYPE_DOUBLE, _REPEATED, "human force at left, right wrist over that env step (6, N, world)"),

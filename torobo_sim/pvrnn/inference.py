@@ -1,6 +1,6 @@
 """Online error regression (ER, docs/method.md, section 2): one call per network step.
 
-``ErrorRegression(model).step(x_t, w) -> ERResult``:
+``ErrorRegression(model, params).step(x_t, w) -> ERResult`` (``params``: ``InferenceParams``):
 
 1. the newest observation enters a sliding window of the last ``window`` (T_W = 100) steps;
    the window grows from the true t = 0 (unit-Gaussian prior at its first step) until full;
@@ -32,27 +32,15 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from torobo_sim.checks import Field
 from torobo_sim.errors import UserError
+from torobo_sim.params import PRECISION_NAMES, InferenceParams
 from torobo_sim.pvrnn.model import State, free_energy, reconstruction_error
 
-# The fast path's float types (docs/fast_path.md, "float32"): float64 is the reference numerics
-# every shipped result was made with; float32 is about 1.7x faster per ER iteration and agrees
-# within the tolerances stated there.
-PRECISIONS = {"float64": np.float64, "float32": np.float32}
-# Defaults chosen by measurement (docs/pvrnn.md, "Error regression": the ER-defaults table).
-DEFAULT_ITERATIONS = 30
-DEFAULT_LR = 0.03
-# The window's buffers (A, eps, X and the fast path's per-step states) take about 0.5 KB per
-# step of the window: MAX_WINDOW bounds them at a few MB (the study uses 100).
-MAX_WINDOW = 10_000
-# The [inference] fields of a task file (``torobo_sim.checks``). lr is Adam's step size on A.
-INFERENCE_FIELDS = {
-    "window": Field(int, low=1, high=MAX_WINDOW),
-    "iterations": Field(int, low=1, high=10_000),
-    "lr": Field(float, low=0.0, high=1.0, low_open=True),
-    "precision": Field(str, default="float64", choices=tuple(PRECISIONS)),
-}
+# The fast path's float types (docs/fast_path.md, "float32"), by the names of
+# ``InferenceParams.precision``: float64 is the reference numerics every shipped result was
+# made with; float32 is about 1.7x faster per ER iteration and agrees within the tolerances
+# stated there.
+PRECISIONS = dict(zip(PRECISION_NAMES, (np.float64, np.float32)))
 A_MU_CLIP = 0.999999
 
 
@@ -101,16 +89,21 @@ def reference_loss_and_grad(model, a, eps, x, state0, t0, w):
 
 
 class ErrorRegression:
-    def __init__(self, model, window: int = 100, iterations: int = DEFAULT_ITERATIONS, lr: float = DEFAULT_LR,
-                 n_predict: int = 1, seed: int = 0, backend: str = "fast", sample: bool = True,
-                 precision: str = "float64"):
+    """Error regression on one model (module docstring). ``params``: the task's
+    ``[inference]`` (window T_W, iterations, Adam's lr, precision), passed down whole."""
+
+    def __init__(self, model, params: InferenceParams, seed: int = 0, n_predict: int = 1, backend: str = "fast",
+                 sample: bool = True):
+        if not isinstance(params, InferenceParams):
+            raise TypeError(f"ErrorRegression: params must be InferenceParams, got {type(params).__name__}")
+        window, iterations, lr, precision = params.window, params.iterations, params.lr, params.precision
         if backend not in ("fast", "reference"):
             raise UserError(f"unknown ER backend {backend!r}: expected fast or reference")
-        if precision not in PRECISIONS or (backend == "reference" and precision != "float64"):
-            raise UserError(f"ER precision {precision!r}: expected one of {', '.join(PRECISIONS)} "
-                            "(the reference backend is float64 only)")
-        if window < 1 or iterations < 0 or n_predict < 1:
-            raise UserError(f"bad ER settings: window {window}, iterations {iterations}, n_predict {n_predict}")
+        if backend == "reference" and precision != "float64":
+            raise UserError(f"ER precision {precision!r}: the reference backend is float64 only")
+        if n_predict < 1:
+            raise UserError(f"bad ER settings: n_predict {n_predict}")
+        self.params = params
         self.model = copy.deepcopy(model).double().eval()
         for p in self.model.parameters():
             p.requires_grad_(False)

@@ -31,75 +31,15 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, fields
 
 import numpy as np
 
-from torobo_sim.checks import Field, check_section
 from torobo_sim.errors import UserError
+from torobo_sim.params import ER_SIGNALS, RegulationParams
 from torobo_sim import regime as regimes
 from torobo_sim.policies import POLICIES
 
-ER_SIGNALS = ("refit", "online")
-# The parameters measured in units of E_r (the thresholds and the sigmoid's temperature):
-# scaling E_r by c and all three by c leaves every transition probability unchanged.
-ER_VALUED = ("thr_low", "thr_high", "temp")
-
-
-def scale_er_valued(regulation: dict, factor: float) -> dict:
-    """The regulation with its E_r-valued parameters scaled by one factor c > 0:
-
-        Thr_L' = c * Thr_L,   Thr_H' = c * Thr_H,   Temp' = c * Temp
-
-    (c > 1 makes the regulator tolerate a c-times larger E_r before switching to low w)."""
-    if isinstance(factor, bool) or not isinstance(factor, (int, float)) or not (math.isfinite(factor) and factor > 0):
-        raise UserError(f"regulation er_scale = {factor!r}: expected a finite number > 0")
-    return {**regulation, **{k: float(factor) * float(regulation[k]) for k in ER_VALUED}}
-
-
-# The [regulation] fields of a task file (``torobo_sim.checks``): E_r is a mean squared error
-# of normalised angles, so thresholds and temperature are >= 0 and at most 10 (beyond any E_r).
-REGULATION_FIELDS = {
-    "w_high": Field(float, low=0.0, high=1e6, low_open=True),
-    "w_low": Field(float, low=0.0, high=1e6, low_open=True),
-    "thr_low": Field(float, low=0.0, high=10.0),
-    "thr_high": Field(float, low=0.0, high=10.0),
-    "temp": Field(float, low=0.0, high=10.0, low_open=True),
-    "w_initial": Field(str, choices=("high", "low")),
-    "min_dwell": Field(int, default=0, low=0, high=100_000),   # refractory steps after a transition
-    "er_signal": Field(str, default="refit", choices=ER_SIGNALS),
-    "slope_gain": Field(float, default=0.0, low=-1000.0, high=1000.0),  # g of trend_signal (0: the study's rule)
-    "slope_steps": Field(int, default=10, low=1, high=10_000),           # D of trend_signal
-}
-
-
-@dataclass(frozen=True)
-class RegulationParams:
-    w_high: float
-    w_low: float
-    thr_low: float
-    thr_high: float
-    temp: float
-    w_initial: str = "high"  # 'high' or 'low'
-    # The optional fields' defaults are REGULATION_FIELDS' (one place for task files and code).
-    min_dwell: int = REGULATION_FIELDS["min_dwell"].default      # refractory steps after a transition (0: the study's rule)
-    er_signal: str = REGULATION_FIELDS["er_signal"].default      # 'refit' (the study's E_r) or 'online'
-    slope_gain: float = REGULATION_FIELDS["slope_gain"].default  # g of ``trend_signal`` (0: the study's rule)
-    slope_steps: int = REGULATION_FIELDS["slope_steps"].default  # D of ``trend_signal``: the steps over which the change is taken
-
-    def __post_init__(self):
-        values = {f.name: getattr(self, f.name) for f in fields(self)}
-        check_section("", "regulation", values, REGULATION_FIELDS)
-        if not self.w_high > self.w_low:
-            raise UserError(f"[regulation] w_low = {self.w_low!r}, w_high = {self.w_high!r}: expected 0 < w_low < w_high")
-        if not self.thr_high > self.thr_low:
-            raise UserError(f"[regulation] thr_low = {self.thr_low!r}, thr_high = {self.thr_high!r}: "
-                            "expected thr_low < thr_high")
-
-    @classmethod
-    def field_names(cls) -> tuple[str, ...]:
-        return tuple(f.name for f in fields(cls))
-
+# The [regulation] section: its fields and the typed value live in ``torobo_sim.params``.
 
 
 def sigmoid(u: float) -> float:
@@ -168,22 +108,24 @@ def online_window_error(newest_errors) -> float:
 class ErrorSignal:
     """The E_r a regulator reads at step t: ``read(E_r, e_t)`` returns the re-fitted window
     mean E_r(t) itself (``er_signal = "refit"``, the study's) or ``online_window_error`` of the
-    newest-step errors e_t seen so far (``"online"``, over the last ``window`` steps)."""
+    newest-step errors e_t seen so far (``"online"``, over the last ``window`` steps, the task's
+    T_W; only the online signal needs it)."""
 
-    def __init__(self, er_signal: str = "refit", window: int = 100):
+    def __init__(self, er_signal: str, window: int | None = None):
         if er_signal not in ER_SIGNALS:
             raise UserError(f"regulation er_signal = {er_signal!r}: expected one of {', '.join(ER_SIGNALS)}")
+        if er_signal == "online" and window is None:
+            raise UserError("regulation er_signal = 'online' needs the window T_W it averages over")
         self.er_signal = er_signal
-        self._newest = deque(maxlen=int(window))
+        self._newest = deque(maxlen=None if window is None else int(window))
 
     def read(self, e_r: float, recon_error: float | None = None) -> float:
         if not math.isfinite(e_r):
             raise UserError(f"E_r must be finite, got {e_r}")
-        if recon_error is not None:
-            self._newest.append(float(recon_error))
         if self.er_signal == "online":
             if recon_error is None:
                 raise UserError("er_signal = 'online' needs the newest step's reconstruction error")
+            self._newest.append(float(recon_error))
             return online_window_error(self._newest)
         return float(e_r)
 
@@ -195,9 +137,9 @@ class MetaPriorRegulator:
     (what a policy of the Gymnasium meta-prior environment sees); ``.log_w`` is log w, exact
     for the graded policy.
 
-    ``window``: T_W, used by ``er_signal = "online"``."""
+    ``window``: T_W (``InferenceParams.window``), needed by ``er_signal = "online"`` only."""
 
-    def __init__(self, params: RegulationParams, policy: str = "adaptive", seed: int = 0, window: int = 100):
+    def __init__(self, params: RegulationParams, policy: str = "adaptive", seed: int = 0, window: int | None = None):
         if policy not in POLICIES:
             raise UserError(f"unknown meta-prior policy {policy!r}: expected one of {', '.join(POLICIES)}")
         self.params, self.policy, self.seed = params, policy, int(seed)

@@ -33,18 +33,10 @@ import mujoco
 import numpy as np
 from numba import njit
 
-from torobo_sim.checks import Field
 from torobo_sim.robot import model as rm
 from torobo_sim.robot.joints import ALL_JOINTS
 
-# The [controller] fields of a task file (``torobo_sim.checks``), all optional. ``gain_scale``
-# multiplies every joint's Kp and Kd: a knob for planted changes (the regression test halves
-# the gains), allowed a decade either way of the tuned gains. The torque limits keep the
-# physics stable far beyond that (1e6 runs on), but the motors then saturate and the excess
-# torque, computed before clipping, stops describing what they exert.
-CONTROLLER_FIELDS = {
-    "gain_scale": Field(float, default=1.0, low=0.1, high=10.0),
-}
+# The [controller] section (gain_scale) is ``torobo_sim.params.ControllerParams``.
 
 # Gains per joint: (Kp in N*m/rad, Kd in N*m*s/rad). Observed joints are soft enough that a
 # 20-60 N pull at the wrist visibly moves the arm; posture joints are stiffer.

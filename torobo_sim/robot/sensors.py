@@ -2,8 +2,8 @@
 from a surprising world?). The fault acts between the simulated joints and the network:
 the log keeps both the true angles (``q_true``) and what the network saw (``q_obs``).
 
-Options (a task file's ``[sensor]`` section or ``--set sensor.KEY=VALUE``, checked by
-``SENSOR_FIELDS``), all off by default:
+Options (a task file's ``[sensor]`` section or ``--set sensor.KEY=VALUE``:
+``torobo_sim.params.SensorParams``), all off by default:
 
 - ``noise_std``: white Gaussian noise on every reading (rad);
 - ``dropout``: probability that a reading is lost and the previous one is repeated;
@@ -15,42 +15,24 @@ from __future__ import annotations
 
 import numpy as np
 
-from torobo_sim.checks import Field, check_section
-
-# The [sensor] fields of a task file (``torobo_sim.checks``), all optional.
-SENSOR_FIELDS = {
-    "noise_std": Field(float, default=0.0, low=0.0, high=1.0, unit="rad"),
-    "dropout": Field(float, default=0.0, low=0.0, high=1.0, high_open=True),
-    "stuck_joint": Field(int, default=None, low=0, high=3),               # None: no joint stuck
-    "stuck_from": Field(int, default=0, low=0, high=10**9),
-}
-SENSOR_OPTIONS = tuple(SENSOR_FIELDS)
-
+from torobo_sim.params import SensorParams
 
 class JointSensors:
     """Seeded fault model: ``read(q_true, t) -> q_measured`` (rad, 4)."""
 
-    def __init__(self, seed: int, noise_std: float = 0.0, dropout: float = 0.0,
-                 stuck_joint: int | None = None, stuck_from: int = 0):
-        given = {"noise_std": noise_std, "dropout": dropout, "stuck_from": stuck_from}
-        if stuck_joint is not None:
-            given["stuck_joint"] = stuck_joint
-        p = check_section("", "sensor", given, SENSOR_FIELDS)
-        self.noise_std, self.dropout = p["noise_std"], p["dropout"]
-        self.stuck_joint, self.stuck_from = p["stuck_joint"], p["stuck_from"]
+    def __init__(self, seed: int, params: SensorParams):
+        if not isinstance(params, SensorParams):
+            raise TypeError(f"JointSensors: params must be SensorParams, got {type(params).__name__}")
+        self.params = params
+        self.noise_std, self.dropout = params.noise_std, params.dropout
+        self.stuck_joint, self.stuck_from = params.stuck_joint, params.stuck_from
         self._rng = np.random.default_rng(seed)
         self._last = None
         self._stuck_value = None
 
-    @classmethod
-    def from_options(cls, seed: int, options: dict, where: str = "override ") -> "JointSensors":
-        """Sensors from a ``[sensor]`` section (``SENSOR_FIELDS``; errors prefixed by ``where``)."""
-        p = check_section(where, "sensor", dict(options), SENSOR_FIELDS)
-        return cls(seed, **p)
-
     @property
     def ideal(self) -> bool:
-        return self.noise_std == 0 and self.dropout == 0 and self.stuck_joint is None
+        return self.params.ideal
 
     def read(self, q_true: np.ndarray, t: int) -> np.ndarray:
         q = np.array(q_true, dtype=float)

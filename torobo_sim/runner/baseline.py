@@ -44,11 +44,10 @@ def measure(spec: dict, model: Path, overrides: dict | None = None, workdir=None
 def planted_overrides(spec: dict) -> dict:
     """name -> overrides for the planted changes, from the task file's own values."""
     from torobo_sim.analysis.regression import PLANTED
-    from torobo_sim.env.protocol import load_protocol
-    from torobo_sim.runner.closed_loop import resolve_task
+    from torobo_sim.env.task import load_task
 
-    protocol = load_protocol(resolve_task(spec["task"]))
-    base = {"human.stiffness": float(protocol.human["stiffness"]), "controller.gain_scale": 1.0}
+    protocol = load_task(spec["task"])
+    base = {"human.stiffness": float(protocol.human.stiffness), "controller.gain_scale": 1.0}
     return {name: {key: base[key] * factor} for name, (key, factor) in PLANTED.items()}
 
 

@@ -33,11 +33,10 @@ def default_models(protocol) -> str:
 
 def experiment_spec(task, models_glob=None, policies=STUDY_POLICIES, seeds=(0,), steps=None) -> dict:
     """The sweep spec of an experiment (no grid)."""
-    from torobo_sim.env.protocol import load_protocol
-    from torobo_sim.runner.closed_loop import resolve_task
+    from torobo_sim.env.task import load_task, resolve_task
 
     task_file = resolve_task(task)
-    spec = {"tasks": [str(task_file)], "models": models_glob or default_models(load_protocol(task_file)),
+    spec = {"tasks": [str(task_file)], "models": models_glob or default_models(load_task(task_file)),
             "policies": list(policies), "seeds": [int(s) for s in seeds]}
     if steps is not None:
         spec["steps"] = steps

@@ -38,7 +38,9 @@ from pathlib import Path
 
 import numpy as np
 
+from torobo_sim import regime as regimes
 from torobo_sim.errors import UserError
+from torobo_sim.runner.episode import StepHooks
 
 SYNC_EVERY = 10  # physics steps between viewer syncs: 50 Hz at 500 Hz physics
 ARMS = ("left_arm/", "right_arm/")
@@ -88,6 +90,12 @@ class PerturbationHuman:
         self.point_sum = np.zeros((2, 3))
         self.pushed = np.zeros(2, dtype=int)
         self.active = False
+
+    @property
+    def follows_schedule(self) -> bool:
+        """Whether the task's schedule describes what this human does: only through the
+        scripted second hand; the person's intent is not known."""
+        return self.second_hand is not None
 
     def reset(self) -> None:
         self.force[:] = 0.0
@@ -207,9 +215,9 @@ class Overlay:
     E_r the regulator reads (``regulator_input``: the window-mean E_r, or its online form
     where the task says so) against its two thresholds, and the excess torque."""
 
-    def __init__(self, regulation: dict, split: float):
-        self.split = split
-        self.thresholds = (float(regulation["thr_low"]), float(regulation["thr_high"]))
+    def __init__(self, regulation):
+        self.regulation = regulation
+        self.thresholds = (float(regulation.thr_low), float(regulation.thr_high))
         self.er, self.tau = deque(maxlen=HISTORY), deque(maxlen=HISTORY)
 
     @staticmethod
@@ -242,7 +250,7 @@ class Overlay:
 
         self.er.append(record.get("regulator_input", record["recon_error_avg"]))
         self.tau.append(record["excess_torque"])
-        regime = "high" if record["w"] >= self.split else "low"
+        regime = regimes.name_of(record["w"], self.regulation.w_high, self.regulation.w_low)
         names = "step\nmeta-prior w\nregime\nE_r\nE_r the regulator reads\nexcess torque\nforce left / right"
         values = (f"{record['step']}\n{record['w']:.3g}\n{regime}\n{record['recon_error_avg']:.4f}\n"
                   f"{self.er[-1]:.4f}\n{record['excess_torque']:.2f} N*m\n{force_lr[0]:.1f} / {force_lr[1]:.1f} N")
@@ -252,7 +260,7 @@ class Overlay:
             return
         w, h = max(1, vp.width // 3), max(1, vp.height // 4)
         left = vp.left + vp.width - w
-        er_rgb = [0.17, 0.63, 0.17] if regime == "high" else [1.0, 0.5, 0.05]
+        er_rgb = [c / 255 for c in regimes.RGB[regime]]
         lo, hi = self.thresholds
         n = len(self.er)
         er = self._figure("E_r the regulator reads",
@@ -301,105 +309,102 @@ def close_viewer(viewer) -> None:
             th.join(timeout=3.0)
 
 
+class _InteractHooks(StepHooks):
+    """What ``interact`` adds to the episode's step: the script's drag and the grab points
+    before the physics, where the person pushed in the row, and the overlay."""
+
+    def __init__(self, viewer, human: PerturbationHuman, overlay: Overlay, on_step=None):
+        self.viewer, self.human, self.overlay, self.on_step = viewer, human, overlay, on_step
+
+    def before_env_step(self, t: int, sim) -> None:
+        if self.on_step is not None:
+            self.on_step(t, self.viewer, sim)
+        self.human.begin_network_step()
+
+    def complete(self, row: dict) -> None:
+        row.update(_where_pushed(row, self.human))
+
+    def after_row(self, row: dict) -> None:
+        self.overlay.update(self.viewer, row, np.linalg.norm(np.reshape(row["human_force_vec"], (2, 3)), axis=1))
+
+
 def run_interactive(task, model_path, out_path, policy: str = "adaptive", seed: int = 0, steps: int | None = None,
                     force: bool = False, viewer=None, scripted_hand: bool = False, max_force: float | None = None,
                     realtime: bool = True, on_step=None) -> InteractResult:
     """Run the PV-RNN live against the person's perturbations, logged to ``out_path``.
 
-    The episode is the closed loop's (``closed_loop.build_episode``: checks, simulation, ER,
-    regulator, metadata) with the person in place of the scripted human; its rows are those
-    of a run (``runner.step`` and ``closed_loop.consequence``). ``viewer``: an object with the
-    viewer's interface (``HeadlessViewer`` in tests), or None to open MuJoCo's viewer (needs a
-    display). ``on_step(t, viewer, sim)``: called before each network step's physics (a script
-    that drags, as a person would). Ends after ``steps`` network steps (default one hour),
-    when the viewer is closed, or on SIGINT/SIGTERM; the log is finished with every completed
-    step, also when the simulation diverges.
+    The episode is the closed loop's (``runner.episode``: checks, simulation seen through the
+    task's sensors, ER, regulator, metadata, the one step) with the person injected as the
+    human (``PerturbationHuman``; the scripted human kept as a second hand if
+    ``scripted_hand``). ``viewer``: an object with the viewer's interface (``HeadlessViewer``
+    in tests), or None to open MuJoCo's viewer (needs a display). ``on_step(t, viewer, sim)``:
+    called before each network step's physics (a script that drags, as a person would). Ends
+    after ``steps`` network steps (default one hour), when the viewer is closed, or on
+    SIGINT/SIGTERM; the log is finished with every completed step, also when the simulation
+    diverges, and an early end writes the schema's interrupted record.
     """
     from torobo_sim.env.sim import SimulationDiverged
-    from torobo_sim.live.sink import StepObservers, capture, regime_split
-    from torobo_sim.logs.writer import RunLogWriter
-    from torobo_sim.robot.joints import normalise
-    from torobo_sim.runner.closed_loop import build_episode, consequence
+    from torobo_sim.env.task import load_task
+    from torobo_sim.runner.episode import build_episode
     from torobo_sim.runner.interrupt import StopFlag
-    from torobo_sim.runner.step import infer, step_record
 
     if max_force is not None and not (math.isfinite(max_force) and max_force > 0):
         raise UserError(f"max_force {max_force:g}: must be a positive number of newtons")
     if steps is not None and int(steps) <= 0:
         raise UserError(f"steps {steps}: must be positive")
+    task = load_task(task)
+    cap = float(task.human.max_force if max_force is None else max_force)
+    made = []
+
+    def person(model, data, scripted):
+        made.append(PerturbationHuman(model, data, cap, second_hand=scripted if scripted_hand else None))
+        return made[-1]
+
+    human_record = {"kind": "mouse perturbation (MuJoCo viewer)", "max_force": cap,
+                    "scripted_second_hand": bool(scripted_hand),
+                    **({"scripted": task.human.as_dict()} if scripted_hand else {})}
     ep = build_episode(task, model_path, policy=policy, seed=seed,
                        steps=DEFAULT_MAX_STEPS if steps is None else steps, out_path=out_path, force=force,
-                       past_schedule=True)
+                       past_schedule=True, human=person, mode="interact", human_record=human_record)
     own_viewer = viewer is None
     if own_viewer:
         require_display()  # before the log is created
-    protocol, sim, total = ep.protocol, ep.sim, ep.total
-    cap = float(protocol.human["max_force"] if max_force is None else max_force)
-    m, d = sim.physics.model.ptr, sim.physics.data.ptr
-    human = PerturbationHuman(m, d, cap, second_hand=sim.task.human if scripted_hand else None)
-    sim.task.human = human  # the person replaces the scripted human (see the module docstring)
-    sim.physics.bind(sim.task.controller, human)
-    metadata = dict(ep.metadata, mode="interact", human={
-        "kind": "mouse perturbation (MuJoCo viewer)", "max_force": cap, "scripted_second_hand": bool(scripted_hand),
-        **({"scripted": protocol.human} if scripted_hand else {})})
-    writer = RunLogWriter(ep.out_path, metadata, force=ep.force)
-    writer.add_metadata("geometry", {"geoms": sim.geometry()})
-    overlay = Overlay(protocol.regulation, regime_split(protocol.regulation))
-    no_intent = np.full(4, np.nan)  # the person's intent is not known: human_share is NaN
-
+    human = made[0]
+    m, d = ep.sim.physics.model.ptr, ep.sim.physics.data.ptr
+    ended = ""
     t0 = time.perf_counter()
-    pending, state, done, switches, ended = None, None, 0, 0, "steps"
-    observers = None
+    ep.open_log()
     try:
-        obs = sim.reset()
+        ep.reset()
         if own_viewer:
             viewer = launch_viewer(m, d)
         human.on_physics_step = ViewerLink(viewer, human, d, realtime=realtime)
-        observers = StepObservers(writer, metadata, sim.geometry(), ())
+        ep.hooks = _InteractHooks(viewer, human, Overlay(task.regulation), on_step)
         with StopFlag() as stop:
-            for t in range(total + 1):
-                x_t = normalise(obs.q)
-                if pending is not None:  # row t - 1 is complete: its step has run
-                    pending.update(consequence(pending, obs, x_t))
-                    pending.update(_where_pushed(pending, human))
-                    writer.write_step(pending)
-                    observers.step(pending, state)
-                    overlay.update(viewer, pending, np.linalg.norm(np.reshape(pending["human_force_vec"], (2, 3)), axis=1))
-                    done += 1
-                if t == total:
+            while not ep.finished:
+                if stop.stopped:
+                    ended = f"signal {stop.signal_name}"
+                    ep.mark_interrupted("signal", stop.signal_name or "")
                     break
-                if stop.stopped or not viewer.is_running():
-                    ended = f"signal {stop.signal_name}" if stop.stopped else "viewer closed"
+                if not viewer.is_running():
+                    ended = "viewer closed"
+                    ep.mark_interrupted("viewer closed")
                     break
-                inf = infer(ep.er, ep.regulator, x_t)
-                switches += int(inf.switched)
-                phase, primitive = sim.schedule(t) if scripted_hand else ("free", "")
-                pending = step_record(t, obs, phase, primitive, obs.q, x_t, inf, ep.er.iterations,
-                                      x_human=sim.intention(t) if scripted_hand else no_intent)
-                writer.write_states(t, obs.time, inf.w, inf.res.d_l1, inf.res.d_l2)
-                writer.write_transforms(t, obs.time, *sim.link_poses())
-                state = capture(inf.res, sim)
-                if on_step is not None:
-                    on_step(t, viewer, sim)
-                human.begin_network_step()
                 try:
-                    obs = sim.step(inf.q_target)
+                    ep.step()
                 except SimulationDiverged as e:
                     ended = f"diverged: {e}"
+                    ep.mark_interrupted("diverged", detail=str(e))
                     break
     except BaseException:
-        writer.discard()
+        ep.discard_log()
         raise
     finally:
-        if observers is not None:
-            observers.close()
         if own_viewer and viewer is not None:
             close_viewer(viewer)
-    if ended != "steps":
-        writer.add_metadata("interrupted", {"ended": ended, "completed_steps": str(done)})
-    writer.close()
-    return InteractResult(path=ep.out_path, steps=done, ended=ended, wall_s=time.perf_counter() - t0,
-                          switches=switches, max_force=cap)
+    ep.close_log()
+    return InteractResult(path=ep.out_path, steps=ep.done, ended=ended or "steps", wall_s=time.perf_counter() - t0,
+                          switches=ep.switches, max_force=cap)
 
 
 def _where_pushed(row: dict, human: PerturbationHuman) -> dict:

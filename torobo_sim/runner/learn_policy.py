@@ -82,25 +82,21 @@ def lambda_from_scale(scale: float, conflict0: float, autonomy_loss0: float) -> 
 
 def episode_objectives(task: str, model: str, seed: int, steps: int, regulation: dict) -> dict:
     """One training episode (``task``: a task name or file): the adaptive rule with
-    ``regulation`` in place of the task's values, driving the meta-prior environment; returns
-    its conflict, autonomy loss and free high-w share (``torobo_sim.analysis.objectives``)."""
+    ``regulation`` in place of the task's values, the episode's step driven to its end with
+    no log (the rows equal those the meta-prior environment gives under ``RegulatorRule``, and
+    those of ``torobo-sim run``); returns its conflict, autonomy loss and free high-w share
+    (``torobo_sim.analysis.objectives``)."""
     import torch
 
     from torobo_sim.analysis.objectives import autonomy, conflict
-    from torobo_sim.gym import MetaPriorEnv, RegulatorRule
+    from torobo_sim.runner.episode import build_episode
 
     torch.set_num_threads(1)
     overrides = {f"regulation.{k}": v for k, v in regulation.items()}
-    env = MetaPriorEnv(task=task, model=model, max_steps=steps, overrides=overrides)
-    rule = RegulatorRule(env, policy="adaptive", seed=seed)
-    obs, _info = env.reset(seed=seed, options={"w0": rule.w0})
-    done = False
-    while not done:
-        obs, _reward, terminated, truncated, _info = env.step(rule.act(obs))
-        done = terminated or truncated
-    rows = env.rows  # the episode's log rows
-    params = env.unwrapped.params
-    env.close()
+    ep = build_episode(task, model, policy="adaptive", seed=seed, steps=steps, overrides=overrides)
+    ep.reset()
+    rows = [ep.step() for _ in range(ep.total)]
+    params = ep.task.regulation
     steps_ = {"phase": np.array([r["phase"] for r in rows]), "w": np.array([r["w"] for r in rows]),
               "excess_torque": np.array([r["excess_torque"] for r in rows]),
               "x_obs": np.stack([r["x_obs"] for r in rows])}
@@ -315,11 +311,10 @@ def ray_evaluator(task: str, models, seeds, steps: int, address: str | None = No
 
 def search_config(task, models, train_seeds, steps, budget, popsize, seed, lam, lambda_scale) -> tuple[SearchConfig, dict]:
     """The checked SearchConfig of a search and the task's regulation values (one-line errors)."""
-    from torobo_sim.env.protocol import load_protocol
+    from torobo_sim.env.task import load_task
     from torobo_sim.fileio import sha256_file
-    from torobo_sim.runner.closed_loop import resolve_task
 
-    protocol = load_protocol(resolve_task(task))
+    protocol = load_task(task)
     if (lam is None) == (lambda_scale is None):
         raise UserError("lambda: give exactly one of lambda and lambda_scale")
     for name, v in (("lambda", lam), ("lambda_scale", lambda_scale)):
@@ -336,7 +331,7 @@ def search_config(task, models, train_seeds, steps, budget, popsize, seed, lam, 
                        steps=int(steps), budget=int(budget), popsize=int(popsize), seed=int(seed),
                        lam=None if lam is None else float(lam),
                        lambda_scale=None if lambda_scale is None else float(lambda_scale))
-    return cfg, dict(protocol.regulation)
+    return cfg, protocol.regulation.as_dict()
 
 
 def write_policy(search: PolicySearch, out: Path, force: bool = False) -> Path:

@@ -10,7 +10,7 @@ plan: one ``RunPlan`` per run, with the run's key and whether a finished log alr
     "regulation.er_scale" = [0.5, 1.0, 2.0]
     "human.stiffness" = [200.0, 400.0]
 
-Relative paths are taken from the current folder. A run's key is ``closed_loop.run_key``;
+Relative paths are taken from the current folder. A run's key is ``logs.metadata.run_key``;
 a finished (not interrupted) log with the run's key at its path means the run is done.
 """
 
@@ -115,7 +115,7 @@ def find_model_files(where: str, models) -> list[Path]:
 def check_spec(spec: dict, where: str) -> dict:
     """The spec's values, checked and normalised (every problem a one-line UserError naming
     ``where`` and the key): tasks (files), models (paths), policies, seeds, steps, grid."""
-    from torobo_sim.runner.closed_loop import resolve_task
+    from torobo_sim.env.task import resolve_task
 
     unknown = sorted(set(spec) - set(SPEC_KEYS))
     if unknown:
@@ -169,20 +169,19 @@ def plan_sweep(spec: dict, out_dir, where: str = "spec", fixed: dict | None = No
     every run into ``out_dir`` and sort them into done and todo; nothing runs or is written
     but ``out_dir`` itself. Without ``force``, a log at a run's path that holds another run
     is an error; with it, every run is done again."""
-    from torobo_sim.env.protocol import load_protocol
+    from torobo_sim.env.task import load_task
     from torobo_sim.pvrnn.checkpoint import load_model
-    from torobo_sim.runner.closed_loop import split_overrides
 
     s = check_spec(spec, where)
     points = grid_points(s["grid"])
-    protocols = {t: load_protocol(t) for t in s["tasks"]}
+    protocols = {t: load_task(t) for t in s["tasks"]}
     for protocol in protocols.values():  # before any folder is made or Ray started
         if s["steps"] is not None and s["steps"] > protocol.total_steps:
             raise UserError(f"{where}: steps = {s['steps']}: {Path(protocol.path).name} has {protocol.total_steps} steps")
     for task_file, protocol in protocols.items():
         for point in points:
             try:
-                split_overrides(protocol, {**(fixed or {}), **point})
+                load_task(protocol, {**(fixed or {}), **point})
             except UserError as e:
                 raise UserError(f"{where}: grid {_point_text(point)}: {e}") from None
     data = {}
@@ -224,8 +223,8 @@ def plan_sweep(spec: dict, out_dir, where: str = "spec", fixed: dict | None = No
 
 def make_run(protocol, model, policy: str, seed: int, steps: int, overrides: dict, out, grid: dict | None = None,
              model_sha256: str | None = None, log_transforms: bool = True) -> RunPlan:
-    """One run's plan (its key from ``closed_loop.run_key``); ``protocol`` a loaded task."""
-    from torobo_sim.runner.closed_loop import run_key
+    """One run's plan (its key from ``logs.metadata.run_key``); ``protocol`` a loaded task."""
+    from torobo_sim.logs.metadata import run_key
 
     sha = model_sha256 or sha256_file(model)
     return RunPlan(task_file=Path(protocol.path), task=protocol.name, model=Path(model), model_sha256=sha,

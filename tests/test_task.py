@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from torobo_sim.env.protocol import load_protocol
+from torobo_sim.env.task import load_task
 from torobo_sim.errors import UserError
 from torobo_sim.motion.primitives import FORBIDDEN, NAMES
 from torobo_sim.paths import TASKS_DIR
@@ -16,7 +16,7 @@ CLI = [str(Path(sys.executable).with_name("torobo-sim"))]
 
 
 def test_task1_blocks():
-    p = load_protocol(TASKS_DIR / "task1.toml")
+    p = load_task(TASKS_DIR / "task1.toml")
     assert p.total_steps == 3000 and p.data == "pfsm"
     for b in range(10):
         block = range(300 * b, 300 * (b + 1))
@@ -25,12 +25,12 @@ def test_task1_blocks():
         assert len(imposed) == 1 and imposed <= set(NAMES)
         assert all(p.at(t)[0] == "interaction" for t in block[100:])
     assert {p.at(300 * b + 100)[1] for b in range(10)} == set(NAMES)
-    assert 0 < p.regulation["thr_low"] < p.regulation["thr_high"] and p.inference["window"] == 100
+    assert 0 < p.regulation.thr_low < p.regulation.thr_high and p.inference.window == 100
     assert p.calibration["regulation"]["accepted"] and p.calibration["human"]["accepted"]
 
 
 def test_task2_changes_through_forbidden_transitions():
-    p = load_protocol(TASKS_DIR / "task2.toml")
+    p = load_task(TASKS_DIR / "task2.toml")
     assert p.total_steps == 3000
     for b in range(10):
         first, second = p.at(300 * b + 100)[1], p.at(300 * b + 200)[1]
@@ -39,7 +39,7 @@ def test_task2_changes_through_forbidden_transitions():
 
 
 def test_task3_is_continuous_guidance():
-    p = load_protocol(TASKS_DIR / "task3.toml")
+    p = load_task(TASKS_DIR / "task3.toml")
     assert 900 <= p.total_steps <= 1200 and p.data == "task3"
     assert set(p.phases) == {"interaction"}
 
@@ -63,14 +63,14 @@ def _write(tmp_path, text, name="bad.toml"):
 def test_bad_task_file_one_line_error(tmp_path, text, needle):
     f = _write(tmp_path, text)
     with pytest.raises(UserError) as e:
-        load_protocol(f)
+        load_task(f)
     msg = str(e.value)
     assert needle in msg and str(f) in msg and "\n" not in msg
 
 
 def test_missing_task_file(tmp_path):
     with pytest.raises(UserError, match="no such task file"):
-        load_protocol(tmp_path / "nope.toml")
+        load_task(tmp_path / "nope.toml")
 
 
 @pytest.mark.parametrize("text, needle", [
@@ -80,7 +80,7 @@ def test_missing_task_file(tmp_path):
 ])
 def test_bad_task_file_through_the_cli(tmp_path, text, needle):
     f = _write(tmp_path, text)
-    r = subprocess.run([sys.executable, "-m", "torobo_sim.env.protocol", str(f)], capture_output=True, text=True)
+    r = subprocess.run([sys.executable, "-m", "torobo_sim.env.task", str(f)], capture_output=True, text=True)
     assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
     r = subprocess.run(CLI + ["run", str(f), "--model", str(tmp_path / "m.pt"), "--out", str(tmp_path / "o.mcap")],

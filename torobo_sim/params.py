@@ -1,0 +1,241 @@
+"""The five parameter sections of a task, each one typed, frozen value (docs/tasks.md).
+
+A section is a table of ``Field`` s (type, default, range; ``torobo_sim.checks``) and one
+frozen dataclass built from it. A task file's ``[regulation]``, ``[inference]``,
+``[human]``, ``[controller]`` and ``[sensor]`` and the ``--set SECTION.KEY=VALUE``
+overrides are merged first and checked once, when the task is loaded
+(``torobo_sim.env.task.load_task``); the values are then passed down whole to the code that
+uses them: the regulator, error regression, the scripted human, the controller and the
+sensor model. Every default lives in its table here, nowhere else.
+
+This module depends on nothing but ``checks`` and ``errors``, so every layer (env, robot,
+human, pvrnn, runner) may import it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import ClassVar
+
+from torobo_sim.checks import Field, check_section
+from torobo_sim.errors import UserError
+
+
+@dataclasses.dataclass(frozen=True)
+class Section:
+    """A checked parameter section. ``Sub.check(values, where)`` builds one from a task
+    file's (or an override's) table, filling the defaults; constructing one directly checks
+    it the same way. ``as_dict()`` gives the table back, in the fields' order."""
+
+    NAME: ClassVar[str] = ""
+    FIELDS: ClassVar[dict[str, Field]] = {}
+
+    def __post_init__(self):
+        check_section("", self.NAME, self.as_dict(), self.FIELDS)
+        self._cross_check()
+
+    def _cross_check(self) -> None:
+        """Rules between fields (a section that has any overrides this)."""
+
+    @classmethod
+    def check(cls, values: dict, where: str = ""):
+        """The section of ``values`` (a table; missing optional fields take their defaults).
+        ``where`` prefixes errors: ``"tasks/my.toml: "`` or ``"override "``."""
+        checked = check_section(where, cls.NAME, values, cls.FIELDS)
+        try:
+            return cls(**checked)
+        except UserError as e:
+            raise UserError(f"{where}{e}") from None
+
+    def as_dict(self) -> dict:
+        return {name: getattr(self, name) for name in self.FIELDS}
+
+    def replace(self, **changes):
+        """A copy with ``changes``, checked."""
+        return dataclasses.replace(self, **changes)
+
+
+def _default(fields: dict[str, Field], name: str):
+    """The dataclass default of an optional field: its table's."""
+    return fields[name].default
+
+
+# ----------------------------------------------------------------------- [regulation]
+
+ER_SIGNALS = ("refit", "online")
+
+# E_r is a mean squared error of normalised angles, so the thresholds and the temperature
+# are >= 0 and at most 10 (beyond any E_r).
+REGULATION_FIELDS = {
+    "w_high": Field(float, low=0.0, high=1e6, low_open=True),
+    "w_low": Field(float, low=0.0, high=1e6, low_open=True),
+    "thr_low": Field(float, low=0.0, high=10.0),
+    "thr_high": Field(float, low=0.0, high=10.0),
+    "temp": Field(float, low=0.0, high=10.0, low_open=True),
+    "w_initial": Field(str, choices=("high", "low")),
+    "min_dwell": Field(int, default=0, low=0, high=100_000),   # refractory steps after a transition
+    "er_signal": Field(str, default="refit", choices=ER_SIGNALS),
+    "slope_gain": Field(float, default=0.0, low=-1000.0, high=1000.0),  # g of trend_signal (0: the study's rule)
+    "slope_steps": Field(int, default=10, low=1, high=10_000),           # D of trend_signal
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class RegulationParams(Section):
+    """``[regulation]``: the meta-prior rule (``torobo_sim.pvrnn.regulator``)."""
+
+    NAME: ClassVar[str] = "regulation"
+    FIELDS: ClassVar[dict[str, Field]] = REGULATION_FIELDS
+
+    w_high: float
+    w_low: float
+    thr_low: float
+    thr_high: float
+    temp: float
+    w_initial: str                                                   # 'high' or 'low'
+    min_dwell: int = _default(REGULATION_FIELDS, "min_dwell")        # 0: the study's rule
+    er_signal: str = _default(REGULATION_FIELDS, "er_signal")        # 'refit' (the study's E_r) or 'online'
+    slope_gain: float = _default(REGULATION_FIELDS, "slope_gain")    # g of ``trend_signal`` (0: the study's rule)
+    slope_steps: int = _default(REGULATION_FIELDS, "slope_steps")    # D of ``trend_signal``
+
+    def _cross_check(self) -> None:
+        if not self.w_high > self.w_low:
+            raise UserError(f"[regulation] w_low = {self.w_low!r}, w_high = {self.w_high!r}: expected 0 < w_low < w_high")
+        if not self.thr_high > self.thr_low:
+            raise UserError(f"[regulation] thr_low = {self.thr_low!r}, thr_high = {self.thr_high!r}: "
+                            "expected thr_low < thr_high")
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        return tuple(REGULATION_FIELDS)
+
+
+# The parameters measured in units of E_r (the thresholds and the sigmoid's temperature):
+# scaling E_r by c and all three by c leaves every transition probability unchanged.
+ER_VALUED = ("thr_low", "thr_high", "temp")
+
+
+def scale_er_valued(regulation: dict, factor: float) -> dict:
+    """The regulation table with its E_r-valued parameters scaled by one factor c > 0:
+
+        Thr_L' = c * Thr_L,   Thr_H' = c * Thr_H,   Temp' = c * Temp
+
+    (c > 1 makes the regulator tolerate a c-times larger E_r before switching to low w)."""
+    if isinstance(factor, bool) or not isinstance(factor, (int, float)) or not (math.isfinite(factor) and factor > 0):
+        raise UserError(f"regulation er_scale = {factor!r}: expected a finite number > 0")
+    return {**regulation, **{k: float(factor) * float(regulation[k]) for k in ER_VALUED}}
+
+
+# ----------------------------------------------------------------------- [inference]
+
+# The fast path's float types (docs/fast_path.md, "float32"): float64 is the reference numerics
+# every shipped result was made with.
+PRECISION_NAMES = ("float64", "float32")
+# The window's buffers (A, eps, X and the fast path's per-step states) take about 0.5 KB per
+# step of the window: MAX_WINDOW bounds them at a few MB (the study uses 100).
+MAX_WINDOW = 10_000
+INFERENCE_FIELDS = {
+    "window": Field(int, low=1, high=MAX_WINDOW),                # T_W
+    "iterations": Field(int, low=1, high=10_000),                # ER iterations per network step
+    "lr": Field(float, low=0.0, high=1.0, low_open=True),        # Adam's step size on A
+    "precision": Field(str, default="float64", choices=PRECISION_NAMES),
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class InferenceParams(Section):
+    """``[inference]``: error regression (``torobo_sim.pvrnn.inference``)."""
+
+    NAME: ClassVar[str] = "inference"
+    FIELDS: ClassVar[dict[str, Field]] = INFERENCE_FIELDS
+
+    window: int
+    iterations: int
+    lr: float
+    precision: str = _default(INFERENCE_FIELDS, "precision")
+
+
+# ----------------------------------------------------------------------- [human]
+
+# See docs/calibration.md, "The human", for the reason of each value the task files set.
+HUMAN_FIELDS = {
+    "stiffness": Field(float, low=0.0, high=5000.0, unit="N/m"),          # K: the person's arm impedance
+    "damping": Field(float, low=0.0, high=500.0, unit="N*s/m"),           # D
+    "max_force": Field(float, low=0.0, high=1000.0, unit="N"),            # F_max per hand
+    "seed": Field(int, low=0, high=2**31 - 1),                            # the schedule's draws (plus the run seed)
+    "integral_gain": Field(float, default=0.0, low=0.0, high=1e5, unit="1/(m*s)"),   # K_I (0: off)
+    "reaction_delay": Field(float, default=0.0, low=0.0, high=2.0, unit="s"),        # tau_r
+    "integral_time": Field(float, default=1.0, low=0.0, high=100.0, low_open=True, unit="s"),  # tau_I
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class HumanParams(Section):
+    """``[human]``: the scripted human (``torobo_sim.human.scripted``)."""
+
+    NAME: ClassVar[str] = "human"
+    FIELDS: ClassVar[dict[str, Field]] = HUMAN_FIELDS
+
+    stiffness: float
+    damping: float
+    max_force: float
+    seed: int
+    integral_gain: float = _default(HUMAN_FIELDS, "integral_gain")
+    reaction_delay: float = _default(HUMAN_FIELDS, "reaction_delay")
+    integral_time: float = _default(HUMAN_FIELDS, "integral_time")
+
+
+# ----------------------------------------------------------------------- [controller]
+
+# ``gain_scale`` multiplies every joint's Kp and Kd: a knob for planted changes (the regression
+# test halves the gains), allowed a decade either way of the tuned gains. The torque limits keep
+# the physics stable far beyond that, but the motors then saturate and the excess torque,
+# computed before clipping, stops describing what they exert.
+CONTROLLER_FIELDS = {
+    "gain_scale": Field(float, default=1.0, low=0.1, high=10.0),
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class ControllerParams(Section):
+    """``[controller]``, optional: the impedance controller (``torobo_sim.robot.controller``)."""
+
+    NAME: ClassVar[str] = "controller"
+    FIELDS: ClassVar[dict[str, Field]] = CONTROLLER_FIELDS
+
+    gain_scale: float = _default(CONTROLLER_FIELDS, "gain_scale")
+
+
+# ----------------------------------------------------------------------- [sensor]
+
+SENSOR_FIELDS = {
+    "noise_std": Field(float, default=0.0, low=0.0, high=1.0, unit="rad"),   # white noise on every reading
+    "dropout": Field(float, default=0.0, low=0.0, high=1.0, high_open=True),  # P(a reading is lost, the last repeated)
+    "stuck_joint": Field(int, default=None, low=0, high=3),                 # None: no joint stuck
+    "stuck_from": Field(int, default=0, low=0, high=10**9),                 # the step it freezes from
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class SensorParams(Section):
+    """``[sensor]``, optional: the joint sensors' fault model (``torobo_sim.robot.sensors``);
+    all off by default (ideal sensors)."""
+
+    NAME: ClassVar[str] = "sensor"
+    FIELDS: ClassVar[dict[str, Field]] = SENSOR_FIELDS
+
+    noise_std: float = _default(SENSOR_FIELDS, "noise_std")
+    dropout: float = _default(SENSOR_FIELDS, "dropout")
+    stuck_joint: int | None = _default(SENSOR_FIELDS, "stuck_joint")
+    stuck_from: int = _default(SENSOR_FIELDS, "stuck_from")
+
+    @property
+    def ideal(self) -> bool:
+        return self.noise_std == 0 and self.dropout == 0 and self.stuck_joint is None
+
+
+# The value sections of a task (and of ``--set SECTION.KEY=VALUE``), by name.
+SECTIONS: dict[str, type[Section]] = {cls.NAME: cls for cls in (RegulationParams, InferenceParams, HumanParams,
+                                                                ControllerParams, SensorParams)}
+OPTIONAL_SECTIONS = ("controller", "sensor")
