@@ -180,7 +180,7 @@ def test_statement_names_effects_that_do_not_hold(tmp_path):
     analyze([folder], tmp_path / "out")
     res = json.loads((tmp_path / "out" / "metrics.json").read_text())
     report = (tmp_path / "out" / "report.md").read_text()
-    assert res["signature"]["task3"]["kl_l1"] in ("not shown", "reversed")
+    assert set(res["signature"]["task3"].values()) == {"not shown"}  # every CI includes zero
     assert "includes zero" in report
 
 
@@ -306,3 +306,16 @@ def test_confound_analyses_on_a_synthetic_experiment(tmp_path):
     assert sum(c["dwell"]["high"]) + sum(c["dwell"]["low"]) == 2 * 900
     assert set(c["adaptive_high_vs_fixed_high"]["bins"]) <= set(confounds.onset_bin_labels())
     assert list(c["by_onset"]["cells"]) == [b for b in confounds.onset_bin_labels() if b in c["by_onset"]["cells"]]
+
+
+def test_experiment_table_reads_each_finished_log(tmp_path):
+    from torobo_sim.analysis.episode import experiment_table
+
+    paths = write_hand_runs(tmp_path / "runs")
+    rows = [(p, f"model{m}", "adaptive", 0, 1.5) for m, p in enumerate(paths)]
+    lines = experiment_table(rows + [(tmp_path / "missing.mcap", "x", "adaptive", 0, None)]).splitlines()
+    assert lines[0].split()[:3] == ["model", "policy", "seed"] and set(lines[1]) == {"-"}
+    assert len(lines) == 2 + len(paths)  # the run without a log is left out
+    cells = lines[2].split()
+    assert cells[:6] == ["model0", "adaptive", "0", "40", "2", "25.0"] and cells[-1] == "1.5"
+    assert float(cells[-3]) == pytest.approx(np.mean([HIGH_BY_MODEL[0]] * 15 + [1000.0] * 15), abs=1e-3)

@@ -12,8 +12,6 @@ import pytest
 from torobo_sim import docgen
 
 ROOT = Path(__file__).resolve().parents[1]
-# Pages other branches are writing; a link to one may dangle until they land.
-PENDING = {"docs/sweeps.md", "docs/robustness.md"}
 
 
 def test_generated_tables_are_up_to_date():
@@ -72,18 +70,19 @@ def test_readme_is_short_and_keeps_the_quick_start():
     assert "python3 -m venv .venv && .venv/bin/pip install -q -e '.[test]' && .venv/bin/python -m pytest -q" in ci
 
 
-def test_local_links_resolve():
+def _dangling_links(pages) -> list[str]:
+    """'page -> target' for each local link of ``pages`` whose target does not exist."""
     link = re.compile(r"\]\(([^)#\s]+)(?:#[^)]*)?\)")
-    missing = []
-    for page in docgen.doc_files():
-        for target in link.findall(page.read_text()):
-            if "://" in target:
-                continue
-            path = (page.parent / target).resolve()
-            rel = path.relative_to(ROOT).as_posix() if path.is_relative_to(ROOT) else str(path)
-            if not path.exists() and rel not in PENDING:
-                missing.append(f"{page.relative_to(ROOT)} -> {target}")
-    assert missing == []
+    return [f"{page} -> {target}" for page in pages for target in link.findall(page.read_text())
+            if "://" not in target and not (page.parent / target).resolve().exists()]
+
+
+def test_local_links_resolve(tmp_path):
+    assert _dangling_links(docgen.doc_files()) == []  # every page's links, no page exempt
+    (tmp_path / "there.md").write_text("x")
+    page = tmp_path / "page.md"
+    page.write_text("[a](there.md#top) [b](nowhere.md) [c](https://example.org/x.md)")
+    assert _dangling_links([page]) == [f"{page} -> nowhere.md"]
 
 
 @pytest.mark.skipif(shutil.which("git") is None or not (ROOT / ".git").exists(), reason="not a git checkout")

@@ -16,6 +16,7 @@ from torobo_sim import paths
 from torobo_sim.errors import UserError
 from torobo_sim.logs import schema
 from torobo_sim.logs.reader import read_run
+from torobo_sim.robot.joints import denormalise, normalise
 from torobo_sim.runner.closed_loop import run_episode
 
 MODEL = paths.MODELS_DIR / "pfsm_seed0.pt"
@@ -40,13 +41,27 @@ def test_log_fields_read_back_with_mcap(demo_log):
     assert len(rows) == res.steps == 420
     assert {schema.STEP_TOPIC, schema.STATES_TOPIC, schema.TF_TOPIC} <= topics
     assert {"run", "geometry"} <= meta
-    for name in ("step", "phase", "w", "q_obs", "q_target", "x_obs", "x_pred", "recon_error",
-                 "recon_error_avg", "kl_l1", "kl_l2", "pred_error", "excess_torque", "human_force"):
-        assert hasattr(rows[0], name)
+    col = {name: np.array([list(getattr(r, name)) for r in rows]) for name in ("q_obs", "q_target", "x_obs", "x_pred")}
+    col.update({name: np.array([getattr(r, name) for r in rows]) for name in (
+        "w", "recon_error", "recon_error_avg", "kl_l1", "kl_l2", "pred_error", "excess_torque", "human_force")})
     assert [r.step for r in rows] == list(range(420))
-    assert len(rows[5].q_obs) == 4 and len(rows[5].x_pred) == 4
-    assert rows[0].phase == "free" and rows[150].phase == "interaction"
-    assert all(np.isfinite(r.pred_error) for r in rows)
+    assert all(v.shape == (420, 4) for k, v in col.items() if k in ("q_obs", "q_target", "x_obs", "x_pred"))
+    phase = np.array([r.phase for r in rows])
+    assert phase[0] == "free" and phase[150] == "interaction" and set(phase) == {"free", "interaction"}
+    reg = read_run(res.path, states=False).run["regulation"]
+    assert set(col["w"]) == {reg["w_high"], reg["w_low"]}  # adaptive: both meta-priors, nothing else
+    # Ideal sensors: X_t is the observed angles normalised; the target is the prediction denormalised.
+    np.testing.assert_array_equal(col["x_obs"], normalise(col["q_obs"]))
+    np.testing.assert_array_equal(col["q_target"], denormalise(col["x_pred"]))
+    # pred_error: the prediction made at t against X_{t+1}, read after row t's env step, so
+    # every row has one (the last too); X_{t+1} is row t + 1's x_obs.
+    assert np.isfinite(col["pred_error"]).all()
+    np.testing.assert_allclose(col["pred_error"][:-1], np.abs(col["x_pred"][:-1] - col["x_obs"][1:]).mean(axis=1),
+                               rtol=1e-12, atol=0.0)
+    assert (col["human_force"][phase == "free"] == 0).all() and col["human_force"][phase == "interaction"].max() > 1.0
+    for name in ("recon_error", "recon_error_avg", "excess_torque", "human_force", "pred_error"):
+        assert (col[name] >= 0).all() and col[name].max() > 0, name
+    assert (col["kl_l1"] > -1e-12).all() and (col["kl_l2"] > -1e-12).all()
 
 
 def test_w_switches_low_under_imposed_primitive_and_back(demo_log):
@@ -140,9 +155,9 @@ def test_unwritable_folder(tmp_path):
 
 
 def test_simulator_nan_discards_the_log(tmp_path, monkeypatch):
-    from torobo_sim.runner import environment
+    from torobo_sim.runner import episode
 
-    real_make = environment.make
+    real_make = episode.build_simulation
 
     def broken_make(*a, **k):
         sim = real_make(*a, **k)
@@ -156,7 +171,7 @@ def test_simulator_nan_discards_the_log(tmp_path, monkeypatch):
         sim.step = step
         return sim
 
-    monkeypatch.setattr(environment, "make", broken_make)
+    monkeypatch.setattr(episode, "build_simulation", broken_make)
     out = tmp_path / "nan.mcap"
     with pytest.raises(UserError, match="NaN|diverged|non-finite"):
         run_episode("task1", MODEL, steps=30, out_path=out)
@@ -189,7 +204,7 @@ def test_log_opens_in_rerun_mcap_importer_with_numeric_columns(demo_log, tmp_pat
 
 
 def test_task3_run_never_reuses_a_recording_seed(tmp_path):
-    from torobo_sim.runner.closed_loop import recording_seeds
+    from torobo_sim.runner.episode import recording_seeds
 
     assert recording_seeds() == {101, 102, 103, 104}
     with pytest.raises(UserError, match="kinesthetic training recording"):

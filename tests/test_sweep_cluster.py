@@ -13,13 +13,13 @@ import uuid
 from pathlib import Path
 
 import pytest
+import ray  # noqa: F401 - pinned (pyproject.toml): a broken Ray fails here, it is not skipped
 
 from torobo_sim import paths
 from torobo_sim.cli import main
 from torobo_sim.logs.index import read_index
 from torobo_sim.logs.reader import read_run
 
-pytest.importorskip("ray")
 RAY = Path(sys.executable).with_name("ray")
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from torobo_sim.analysis.samples import regime_means, run_regimes, transition_steps
@@ -31,3 +33,24 @@ def format_regime_table(summary: dict) -> str:
         rows.append(f"{f:<16} {fmt.format(hi)} {fmt.format(lo)}")
     rows.append(f"switches: {summary['switches']}, low-w fraction: {100 * summary['low_fraction']:.1f}%")
     return "\n".join(rows)
+
+
+def experiment_table(runs) -> str:
+    """One line per finished run of an experiment, read from its log (``regime_summary``):
+    ``runs`` are (log path, model name, policy, seed, wall seconds or None for a run finished
+    before); runs without a log are left out."""
+    from torobo_sim.analysis.inputs import load_run
+
+    header = (f"{'model':<14} {'policy':<11} {'seed':>4} {'steps':>5} {'switch':>6} {'low-w %':>7} {'E_r hi':>8} "
+              f"{'E_r lo':>8} {'tau_ex hi':>9} {'tau_ex lo':>9} {'wall s':>7}")
+    lines = [header, "-" * len(header)]
+    for path, model, policy, seed, wall_s in runs:
+        if not Path(path).is_file():
+            continue
+        s = regime_summary(load_run(path, states=False))
+        hi, lo = s["high"], s["low"]
+        w = f"{wall_s:>7.1f}" if wall_s is not None else f"{'before':>7}"
+        lines.append(f"{model:<14} {policy:<11} {seed:>4} {s['steps']:>5} {s['switches']:>6} "
+                     f"{100 * s['low_fraction']:>7.1f} {hi['recon_error_avg']:>8.4f} {lo['recon_error_avg']:>8.4f} "
+                     f"{hi['excess_torque']:>9.3f} {lo['excess_torque']:>9.3f} {w}")
+    return "\n".join(lines)

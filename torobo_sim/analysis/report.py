@@ -110,7 +110,7 @@ def rules_text() -> list[str]:
         f"- Summary samples, {', '.join(samples.STRUCTURED_TASKS)} and any task whose schedule has free segments: "
         "interaction steps only (phase = 'interaction'), "
         f"without the first {samples.SETTLE_STEPS} steps under each new meta-prior (steps t0 .. t0+{samples.SETTLE_STEPS - 1} "
-        "after a regime transition at t0). Task 3 (and any task without free segments): every step. NaN values (pred_error of the last step) are not samples.",
+        "after a regime transition at t0). Task 3 (and any task without free segments): every step. NaN values (a field a log could not fill) are not samples.",
         "- Within a run, each metric is averaged over its summary samples per regime; a model's runs under several human seeds are then averaged (one value per model and regime; neither time steps nor seeds are replicates).",
         "- Across models: mean and 95% Student-t CI, mean ± t(0.975, n−1)·s/√n; regime effect: the paired high − low difference per model, its mean and CI.",
         "- Policies: each run's metric averaged over all its summary samples (both regimes); paired adaptive − other-policy difference per model.",
