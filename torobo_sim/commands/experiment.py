@@ -18,8 +18,7 @@ def configure(p):
 
 
 def run(args):
-    from torobo_sim.analysis.episode import regime_summary
-    from torobo_sim.analysis.inputs import load_run
+    from torobo_sim.analysis.episode import experiment_table
     from torobo_sim.commands.run import parse_overrides, parse_seeds
     from torobo_sim.runner.experiment import run_experiment
     from torobo_sim.runner.sweep import report
@@ -30,18 +29,7 @@ def run(args):
                                     jobs=args.jobs, force=args.force, overrides=parse_overrides(args.set),
                                     address=args.address)
     wall = {o.run.key: o.wall_s for o in outcomes}
-    header = f"{'model':<14} {'policy':<11} {'seed':>4} {'steps':>5} {'switch':>6} {'low-w %':>7} {'E_r hi':>8} {'E_r lo':>8} {'tau_ex hi':>9} {'tau_ex lo':>9} {'wall s':>7}"
     print()
-    print(header)
-    print("-" * len(header))
-    for r in plan.runs:
-        if not r.out.is_file():
-            continue
-        s = regime_summary(load_run(r.out, states=False))
-        hi, lo = s["high"], s["low"]
-        w = f"{wall[r.key]:>7.1f}" if wall.get(r.key) is not None else f"{'before':>7}"
-        print(f"{r.model.stem:<14} {r.policy:<11} {r.seed:>4} {s['steps']:>5} {s['switches']:>6} {100 * s['low_fraction']:>7.1f} "
-              f"{hi['recon_error_avg']:>8.4f} {lo['recon_error_avg']:>8.4f} {hi['excess_torque']:>9.3f} "
-              f"{lo['excess_torque']:>9.3f} {w}")
+    print(experiment_table([(r.out, r.model.stem, r.policy, r.seed, wall.get(r.key)) for r in plan.runs]))
     print()
     return report(plan, outcomes)

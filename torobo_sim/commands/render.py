@@ -1,4 +1,5 @@
-"""``torobo-sim render --out scene.png``: render the robot headless (MUJOCO_GL=egl unless set).
+"""``torobo-sim render --out scene.png``: render the robot's hold posture headless
+(``torobo_sim.video.posture``; MUJOCO_GL=egl unless set).
 
 ``torobo-sim render RUN.mcap --video RUN.mp4 [--fps N] [--camera NAME]``: an episode's video
 from its log (``torobo_sim.video.episode``)."""
@@ -25,7 +26,7 @@ def configure(p):
 
 
 def run(args):
-    os.environ.setdefault("MUJOCO_GL", "egl")
+    os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports mujoco
     from torobo_sim.errors import UserError
 
     if args.log is not None or args.video is not None:
@@ -40,34 +41,12 @@ def run(args):
         raise UserError("name the PNG to write with --out (or render a run log: RUN.mcap --video RUN.mp4)")
     if args.fps is not None:
         raise UserError("--fps is an option of --video")
-    import io
+    from torobo_sim.video.posture import MAX_SIZE, MIN_SIZE, render_posture
 
-    import mujoco
-    from PIL import Image
-
-    from torobo_sim.fileio import atomic_write, check_output_path
-    from torobo_sim.robot import model as rm
-    from torobo_sim.video.episode import offscreen_renderer
-
-    if not (16 <= args.width <= 4096 and 16 <= args.height <= 4096):
-        raise UserError(f"--width {args.width} --height {args.height}: each must be 16..4096")
-    out = check_output_path(args.out, args.force)
-    model = rm.load_model()
-    if args.camera not in [model.camera(i).name for i in range(model.ncam)]:
-        raise UserError(f"--camera {args.camera!r}: no such camera in the scene")
-    model.vis.global_.offwidth = max(model.vis.global_.offwidth, args.width)
-    model.vis.global_.offheight = max(model.vis.global_.offheight, args.height)
-    data = mujoco.MjData(model)
-    data.qpos[:] = rm.hold_posture(model)
-    mujoco.mj_forward(model, data)
-    with offscreen_renderer(model, args.height, args.width) as renderer:  # one-line error without GL
-        renderer.update_scene(data, camera=args.camera)
-        pixels = renderer.render()
-    buf = io.BytesIO()
-    Image.fromarray(pixels).save(buf, format="PNG")
-    with atomic_write(out) as f:
-        f.write(buf.getvalue())
-    print(f"wrote {out} ({args.width}x{args.height}, camera {args.camera})")
+    if not (MIN_SIZE <= args.width <= MAX_SIZE and MIN_SIZE <= args.height <= MAX_SIZE):
+        raise UserError(f"--width {args.width} --height {args.height}: each must be {MIN_SIZE}..{MAX_SIZE}")
+    info = render_posture(args.out, width=args.width, height=args.height, camera=args.camera, force=args.force)
+    print(f"wrote {info['out']} ({info['width']}x{info['height']}, camera {info['camera']})")
     return 0
 
 

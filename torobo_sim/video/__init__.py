@@ -1,1 +1,2 @@
-"""Episode videos: a run's log rendered with MuJoCo and encoded to MP4 (``episode.py``)."""
+"""Videos and pictures rendered with MuJoCo: a run's log encoded to MP4 (``episode.py``), the
+hold posture to a PNG (``posture.py``)."""
