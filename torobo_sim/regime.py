@@ -64,8 +64,3 @@ def bounds(regulation) -> tuple[float, float]:
     except (TypeError, ValueError):
         raise ValueError(f"its [regulation] w_high = {regulation['w_high']!r}, w_low = {regulation['w_low']!r}: "
                          "expected numbers") from None
-
-
-def threshold_of(regulation) -> float:
-    """``threshold`` of a run's ``[regulation]`` settings (``bounds``)."""
-    return threshold(*bounds(regulation))

@@ -50,7 +50,7 @@ def after_transition(regime: np.ndarray, settle: int = SETTLE_STEPS) -> np.ndarr
 
 def summary_mask(task: str, phase: np.ndarray, regime: np.ndarray, settle: int = SETTLE_STEPS,
                  structured: bool | None = None) -> np.ndarray:
-    """Steps that enter the summaries, given each step's regime (``high_w``; w itself for
+    """Steps that enter the summaries, given each step's regime (``regime.is_high``; w itself for
     two-valued policies gives the same transitions).
 
     Structured tasks (Tasks 1 and 2, and any task whose schedule has free segments:

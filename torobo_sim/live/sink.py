@@ -24,7 +24,6 @@ import numpy as np
 
 from torobo_sim.logs.frame import StepFrame, StepState
 from torobo_sim.logs.log_scene import LogScene
-from torobo_sim.regime import threshold_of as regime_split  # noqa: F401 - runner.interact's name for it
 
 
 def joint_state(sim):

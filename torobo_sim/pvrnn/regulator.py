@@ -85,12 +85,6 @@ def graded_meta_prior(e_r: float, p: RegulationParams) -> float:
     return meta_prior_from_log(graded_log_meta_prior(e_r, p), p)
 
 
-def regime_threshold(p: RegulationParams) -> float:
-    """``torobo_sim.regime.threshold`` of these settings (kept for gym.meta_prior_env until it
-    calls ``torobo_sim.regime`` itself)."""
-    return regimes.threshold(p.w_high, p.w_low)
-
-
 def trend_signal(e_r: float, e_r_past: float, p: RegulationParams) -> float:
     """u(t) = E_r(t) + g * (E_r(t) - E_r(t - D)), g = slope_gain, D = slope_steps; E_r(t - D)
     is the oldest signal kept when fewer than D steps have passed (u = E_r at the first step).
