@@ -179,7 +179,7 @@ def test_the_graph_sees_imports():
     assert "mujoco" in _outside("env") and "dm_control" in _outside("env")
     assert "torch" in _outside("pvrnn")
     assert "torobo_sim.logs.reader" in GRAPH["torobo_sim.analysis.inputs"]
-    assert "torobo_sim.live.sink" in GRAPH["torobo_sim.runner.closed_loop"]  # a function-local import
+    assert "torobo_sim.logs.rerun_scene" in GRAPH["torobo_sim.live.rerun_sink"]  # a function-local import
     assert {"env", "pvrnn", "logs", "live"} <= _reached_layers("runner")
     assert set(ALLOWED) | BASE == {_layer(m) for m in MODULES}, "a layer of the package has no lane"
 
