@@ -105,3 +105,13 @@ def test_replay_refuses_bad_input(tmp_path, capsys):
     assert main(["replay", str(log), "--out", str(tmp_path / "ok.rrd")]) == 2  # exists, no --force
     ent = read_back(tmp_path / "ok.rrd")
     assert ent["/plots/excess_torque"][0] == 20 and not any(k.startswith("/world/robot") for k in ent)
+
+
+def test_a_log_without_w_low_is_refused_not_guessed(tmp_path, capsys):
+    """The regime needs w_L (w >= sqrt(w_H w_L)): no second rule from w_H alone."""
+    reg = dict(synthetic.REGULATION["task1"])
+    del reg["w_low"]
+    cols = {"phase": np.array(["free"] * 10), "w": np.ones(10)}
+    log = synthetic.write_log(tmp_path / "no_w_low.mcap", "task1", "m0", "adaptive", cols, regulation=reg)
+    assert main(["replay", str(log), "--out", str(tmp_path / "x.rrd")]) == 2
+    assert "lacks w_high/w_low" in capsys.readouterr().err and not (tmp_path / "x.rrd").exists()
