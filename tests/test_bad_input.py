@@ -47,6 +47,10 @@ TASK_FILES = {
     "spec_grid.toml": f'tasks = ["task1"]\nmodels = {str(MODEL)!r}\npolicies = ["adaptive"]\nseeds = [0]\n'
                       '[grid]\n"human.mood" = [1.0]\n',
     "spec_ok.toml": f'tasks = ["task1"]\nmodels = {str(MODEL)!r}\npolicies = ["adaptive"]\nseeds = [0]\nsteps = 5\n',
+    "spec_long.toml": f'tasks = ["task1"]\nmodels = {str(MODEL)!r}\npolicies = ["adaptive"]\nseeds = [0]\nsteps = 5000\n',
+    "spec_huge.toml": f'tasks = ["task1"]\nmodels = {str(MODEL)!r}\npolicies = ["adaptive"]\nseeds = [0]\n[grid]\n'
+                      + "".join(f'"{k}" = [{", ".join(str(100.0 + i) for i in range(100))}]\n'
+                                for k in ("human.stiffness", "human.damping", "human.max_force")),
 }
 
 
@@ -58,6 +62,8 @@ def _checkpoints(folder: Path) -> None:
         "notadict.pt": {**ck, "meta": "notadict"},
         "nan.pt": {**ck, "state_dict": {k: v * float("nan") for k, v in ck["state_dict"].items()}},
         "wrong_data.pt": {**ck, "meta": {**ck["meta"], "data": "task3"}},
+        "big_config.pt": {**ck, "config": {**ck["config"], "d_sizes": [50000, 30]}},  # would allocate 10 GB
+        "neg_config.pt": {**ck, "config": {**ck["config"], "d_sizes": [-1, 30]}},
     }
     for name, obj in variants.items():
         torch.save(obj, folder / name)
@@ -83,9 +89,37 @@ def _logs(folder: Path) -> None:
     w.discard()
     (folder / "held.mcap.89abcdef.partial").write_bytes(raw)
     write_log(folder / "other_logs" / "other.mcap", "task1", "m1", "adaptive", {"w": np.ones(n), "phase": np.full(n, "interaction")})
+    _hostile_mcaps(folder)
     (folder / "empty_dir").mkdir()
     (folder / "an").mkdir()
     (folder / "an" / "metrics.json").write_text("{}\n")
+
+
+def _hostile_mcaps(folder: Path) -> None:
+    """Partials that are no run log of ours, and a sweep index with forged grid metadata."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    from mcap.writer import Writer
+
+    from torobo_sim.logs import schema
+
+    with open(folder / "foreign.mcap.0badf00d.partial", "wb") as f:  # another program's MCAP
+        w = Writer(f)
+        w.start(profile="", library="someone else")
+        sid = w.register_schema("raw", "jsonschema", b"{}")
+        cid = w.register_channel("/camera", "json", sid)
+        for i in range(20):
+            w.add_message(cid, i, b"{}", i)
+        w.finish()
+    with open(folder / "unreg.mcap.0fedcba9.partial", "wb") as f:  # a message on a channel never registered
+        w = Writer(f)
+        w.start(profile="", library="forged")
+        w.add_metadata(schema.RUN_METADATA, schema.seal_metadata({"task": "task1"}))
+        w.add_message(7, 0, b"\x08\x01", 0)
+        w.finish()
+    (folder / "badindex").mkdir()
+    table = pa.table({"path": ["a.mcap", "b.mcap"]}).replace_schema_metadata({b"torobo_sim.grid_keys": b"{not json"})
+    pq.write_table(table, folder / "badindex" / "index.parquet")
 
 
 @pytest.fixture(scope="module")
@@ -236,6 +270,39 @@ CASES = [
     ("sweep-max-parallel-zero", ["sweep", "{d}/spec_ok.toml", "--out", "{d}/sw", "--max-parallel", "0"], 2,
      "max_parallel 0"),
     ("unknown-command", ["nosuch"], 2, "invalid choice: 'nosuch'"),
+    # issue 21: hostile input (docs/robustness.md, "Security" and "Bounds")
+    ("run-out-is-the-model", ["run", "task1", "--model", "{d}/int64.pt", "--out", "{d}/int64.pt", "--force"], 2,
+     "int64.pt: the output is the input"),
+    ("run-out-name-250", R + ["--out", "{d}/" + "n" * 245 + ".mcap"], 2, "file name of 250 bytes"),
+    ("run-out-name-300", R + ["--out", "{d}/" + "n" * 295 + ".mcap"], 2, "file name of 300 bytes"),
+    ("run-wait-inf", RUN_OUT + ["--live", "--foxglove", "--wait", "inf"], 2, "--wait inf: must be a positive number"),
+    ("run-model-d-sizes-huge", ["run", "task1", "--model", "{d}/big_config.pt", "--out", "{d}/x.mcap"], 2,
+     "config d_sizes = [50000, 30]: expected two integers in 1..1024"),
+    ("run-model-d-sizes-negative", ["run", "task1", "--model", "{d}/neg_config.pt", "--out", "{d}/x.mcap"], 2,
+     "config d_sizes = [-1, 30]"),
+    ("replay-out-is-the-log", ["replay", "{d}/logs/short.mcap", "--out", "{d}/logs/short.mcap", "--force"], 2,
+     "short.mcap: the output is the input"),
+    ("render-video-is-the-log", ["render", "{d}/logs/short.mcap", "--video", "{d}/logs/short.mcap", "--force"], 2,
+     "the output is the input"),
+    ("recover-out-is-the-partial", ["recover", "{d}/held.mcap.89abcdef.partial", "--out", "{d}/held.mcap.89abcdef.partial",
+                                    "--force"], 2, "the output is the input"),
+    ("recover-foreign-mcap", ["recover", "{d}/foreign.mcap.0badf00d.partial"], 2, "not a torobo_sim run log"),
+    ("recover-unregistered-channel", ["recover", "{d}/unreg.mcap.0fedcba9.partial"], 2, "on channel 7, never registered"),
+    ("compare-json-is-a-log", ["compare", "{d}/logs", "{d}/other_logs", "--json", "{d}/logs/short.mcap", "--force"], 2,
+     "the output is an input in the folder"),
+    ("compare-cannot-decide", ["compare", "{d}/logs", "{d}/logs"], 2, "cannot decide"),
+    ("analyze-out-is-the-logs", ["analyze", "{d}/logs", "--out", "{d}/logs", "--force"], 2, "the output is the input"),
+    ("analyze-out-holds-the-logs", ["analyze", "{d}/logs", "--out", "{d}", "--force"], 2, "holds the input"),
+    ("analyze-index-grid-not-json", ["analyze", "{d}/badindex"], 2, "not a JSON list of names"),
+    ("train-init-is-the-out", ["train", "--data", "pfsm", "--seed", "0", "--init", "{d}/exists.pt", "--out", "{d}/exists.pt",
+                               "--force"], 2, "the output is the input"),
+    ("kinesthetic-steps-huge", ["record-kinesthetic", "--seed", "5", "--steps", "1000000000", "--out", "{d}/k.npz"], 2,
+     "--steps 1000000000: must be 1..100,000"),
+    ("learn-max-parallel-negative", ["learn-policy", "task1", "--lambda", "1", "--budget", "3", "--max-parallel", "-1",
+                                     "--out", "{d}/p.json"], 2, "--max-parallel -1"),
+    ("sweep-grid-too-large", ["sweep", "{d}/spec_huge.toml", "--out", "{d}/sw"], 2, "= 1,000,000 runs, beyond the bound"),
+    ("sweep-steps-beyond-task", ["sweep", "{d}/spec_long.toml", "--out", "{d}/sw"], 2, "task1.toml has 3000 steps"),
+    ("exp-steps-beyond-task", ["experiment", "task1", "--out", "{d}/ex", "--steps", "5000"], 2, "task1.toml has 3000 steps"),
 ]
 
 

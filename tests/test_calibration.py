@@ -20,7 +20,7 @@ from torobo_sim.runner.closed_loop import run_episode
 from torobo_sim.runner.episode import human_share
 
 MODEL = paths.MODELS_DIR / "pfsm_seed0.pt"
-PARAMS = RegulationParams(w_high=1.0, w_low=0.01, thr_low=0.01, thr_high=0.05, temp=0.001)
+PARAMS = RegulationParams(w_high=1.0, w_low=0.01, thr_low=0.01, thr_high=0.05, temp=0.001, w_initial="high")
 
 
 def test_planted_target_step_raises_torque_in_the_same_row(tmp_path, monkeypatch):
@@ -122,25 +122,35 @@ def test_calibrate_refuses_an_evaluation_seed(tmp_path):
         cal.Calibration("task1", [MODEL], seeds=[1], work=tmp_path)
 
 
-def test_calibrate_writes_the_task_file_with_provenance(tmp_path, monkeypatch, capsys):
+def test_calibrate_writes_its_result_folder_and_the_task_file_only_when_asked(tmp_path, monkeypatch, capsys):
     """A tiny configuration (one model, 160 steps) with relaxed acceptance criteria, so that
-    a set is accepted and written; the real criteria are tested in the rule tests above."""
+    a set is accepted; the real criteria are tested in the rule tests above. By default the
+    result (details, figure, a calibrated copy of the task file) goes to --out and the task
+    file is left as it is; --write-task writes it, with --force where it differs."""
     task = tmp_path / "task1.toml"
     shutil.copy(paths.TASKS_DIR / "task1.toml", task)
+    original = task.read_text()
     monkeypatch.setattr(cal, "DWELL_MIN", 1)
     monkeypatch.setattr(cal, "MIN_SWITCHES", 0)
     monkeypatch.setattr(cal, "BOUNCE_MAX", 1.01)
-    monkeypatch.setattr(cal.paths, "ANALYSIS_DIR", tmp_path / "analysis")
-    rc = main(["calibrate", str(task), "--models", str(MODEL), "--steps", "160", "--work", str(tmp_path / "w"),
-               "--jobs", "2"])
+    base = ["calibrate", str(task), "--models", str(MODEL), "--steps", "160", "--work", str(tmp_path / "w"), "--jobs", "2"]
+    rc = main(base + ["--out", str(tmp_path / "r1")])
     assert rc == 0, capsys.readouterr()
-    doc = tomllib.loads(task.read_text())
+    assert task.read_text() == original
+    copy = tmp_path / "r1" / "task1.toml"
+    doc = tomllib.loads(copy.read_text())
     prov = doc["calibration"]["regulation"]
     assert prov["seeds"] == list(cal.CAL_SEEDS) and prov["models"] == ["pfsm_seed0"] and prov["steps"] == 160
     assert 0 < doc["regulation"]["thr_low"] < doc["regulation"]["thr_high"]
-    assert (tmp_path / "analysis" / "calibration" / "task1_er.png").is_file()
-    before = task.read_text()
+    assert (tmp_path / "r1" / "task1_er.png").is_file() and (tmp_path / "r1" / "task1_regulation.json").is_file()
     logs = sorted((tmp_path / "w").glob("*.mcap"))
+    capsys.readouterr()
+    assert main(base + ["--out", str(tmp_path / "r2"), "--write-task"]) == 2  # differs: needs --force
+    assert "differ from the calibrated values" in capsys.readouterr().err and task.read_text() == original
+    assert main(base + ["--out", str(tmp_path / "r3"), "--write-task", "--force"]) == 0
+    assert task.read_text() == (tmp_path / "r3" / "task1.toml").read_text() != original
+    before = task.read_text()
     # the same command again reuses every preliminary log and writes the same values
-    assert main(["calibrate", str(task), "--models", str(MODEL), "--steps", "160", "--work", str(tmp_path / "w")]) == 0
+    assert main(base + ["--out", str(tmp_path / "r4"), "--write-task"]) == 0
     assert sorted((tmp_path / "w").glob("*.mcap")) == logs and task.read_text() == before
+    assert main(base + ["--out", str(tmp_path / "r4")]) == 2  # its result exists: refused before any run

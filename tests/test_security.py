@@ -176,3 +176,137 @@ def test_two_sweeps_of_the_same_runs_into_two_folders_both_finish(tmp_path):
         assert "1 done now" in out, out
     for name in ("a", "b"):
         assert len(list((tmp_path / name).glob("*.mcap"))) == 1
+
+
+# ------------------------------------------------------------------ results never destroyed
+
+
+def test_an_interrupted_run_under_force_is_written_beside_the_old_log(tmp_path):
+    """Ctrl-C during ``run --force`` onto a finished log: the old log stays as it was, the
+    interrupted one is ``NAME.interrupted.mcap`` beside it."""
+    import signal
+
+    from torobo_sim.logs.reader import read_metadata
+
+    out = tmp_path / "good.mcap"
+    out.write_bytes(b"a finished log")
+    proc = subprocess.Popen([sys.executable, "-m", "torobo_sim.cli", "run", "task1", "--model", str(MODEL),
+                             "--out", str(out), "--force"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not list(tmp_path.glob("good.mcap.*.partial")) and proc.poll() is None:
+        time.sleep(0.1)
+    time.sleep(1.5)  # a few chunks into the run
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert out.read_bytes() == b"a finished log"
+    beside = tmp_path / "good.interrupted.mcap"
+    assert "interrupted" in read_metadata(beside)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["good.interrupted.mcap", "good.mcap"]
+
+
+def test_the_writer_finishes_an_interrupted_log_beside_an_existing_one(tmp_path):
+    from torobo_sim.logs import schema
+    from torobo_sim.logs.writer import RunLogWriter
+
+    out = tmp_path / "r.mcap"
+    out.write_bytes(b"old")
+    w = RunLogWriter(out, {"task": "task1"}, force=True)
+    w.add_metadata(schema.INTERRUPTED_METADATA, {"reason": "signal"})
+    assert w.close() == tmp_path / "r.interrupted.mcap" == w.final_path
+    assert out.read_bytes() == b"old"
+    w = RunLogWriter(out, {"task": "task1"}, force=True)  # a finished run under force replaces it
+    assert w.close() == out and out.read_bytes() != b"old"
+
+
+@pytest.fixture
+def immutable(tmp_path):
+    """A file with the immutable attribute (``chattr +i``; skipped where that is not allowed)."""
+    f = tmp_path / "frozen.mcap"
+    f.write_bytes(b"frozen")
+    if shutil.which("chattr") is None or subprocess.run(["chattr", "+i", str(f)], capture_output=True).returncode:
+        pytest.skip("chattr +i is not available here")
+    yield f
+    subprocess.run(["chattr", "-i", str(f)], check=True)
+
+
+def test_an_immutable_target_under_force_is_refused_before_the_run(immutable, capsys):
+    line = _one_line_exit_2(["run", "task1", "--model", MODEL, "--steps", "3", "--out", immutable, "--force"], capsys)
+    assert "frozen.mcap: the file is immutable" in line
+    assert sorted(p.name for p in immutable.parent.iterdir()) == ["frozen.mcap"]
+
+
+def test_analyze_force_replaces_its_whole_folder(tmp_path):
+    from torobo_sim.analysis.synthetic import write_log
+
+    n = 60
+    for m in ("m0", "m1"):
+        write_log(tmp_path / "logs" / f"{m}.mcap", "task1", m, "adaptive",
+                  {"w": np.ones(n), "phase": np.full(n, "interaction")})
+    out = tmp_path / "an"
+    out.mkdir()
+    (out / "old_figure.png").write_bytes(b"from an earlier analysis")
+    (out / "metrics.json").write_text("{}\n")
+    assert main(["analyze", str(tmp_path / "logs"), "--out", str(out), "--force"]) == 0
+    assert not (out / "old_figure.png").exists() and (out / "report.md").is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["an", "logs"]  # no staged or old folder left
+
+
+# ------------------------------------------------------------------ replay: a full disk, SIGINT
+
+
+@pytest.fixture(scope="module")
+def a_log(tmp_path_factory):
+    from torobo_sim.analysis.synthetic import write_log
+
+    log = tmp_path_factory.mktemp("replay") / "run.mcap"
+    n = 3000
+    write_log(log, "task1", "m0", "adaptive", {"w": np.ones(n), "phase": np.full(n, "interaction")})
+    return log
+
+
+REPLAY_UNDER_LIMIT = """
+import resource, signal, sys
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)          # EFBIG instead of a kill at the limit
+resource.setrlimit(resource.RLIMIT_FSIZE, (20000, 20000))  # a disk that is full after 20 KB
+from torobo_sim.cli import main
+sys.exit(main(["replay", sys.argv[1], "--out", sys.argv[2]]))
+"""
+
+
+def test_replay_onto_a_full_disk_ends_with_one_line_and_leaves_nothing(a_log, tmp_path):
+    out = tmp_path / "run.rrd"
+    proc = subprocess.run([sys.executable, "-c", REPLAY_UNDER_LIMIT, str(a_log), str(out)],
+                          capture_output=True, text=True, timeout=60)  # a hang fails here
+    lines = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert proc.returncode == 2, proc.stderr
+    assert len(lines) == 1 and "run.rrd: file too large (EFBIG) while writing" in lines[0], proc.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+REPLAY_SLOW = """
+import sys, time
+from torobo_sim.replay import recording
+real = recording.log_run
+def slow(rec, path):  # a long replay: the recording is encoded, then much more would follow
+    info = real(rec, path)
+    print("encoded", file=sys.stderr, flush=True)
+    time.sleep(60)
+    return info
+recording.log_run = slow
+from torobo_sim.cli import main
+sys.exit(main(["replay", sys.argv[1], "--out", sys.argv[2]]))
+"""
+
+
+def test_sigint_stops_a_replay_and_leaves_no_temp_file_or_lock(a_log, tmp_path):
+    import signal
+
+    out = tmp_path / "run.rrd"
+    proc = subprocess.Popen([sys.executable, "-c", REPLAY_SLOW, str(a_log), str(out)],
+                            stderr=subprocess.PIPE, text=True)
+    assert proc.stderr.readline().strip() == "encoded"
+    proc.send_signal(signal.SIGINT)
+    err = proc.communicate(timeout=30)[1]  # a replay that ignores SIGINT fails here
+    assert proc.returncode == 130, err
+    assert list(tmp_path.iterdir()) == []

@@ -119,16 +119,22 @@ def same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
 
 
 def refuse_same(out: str | os.PathLike | None, *inputs) -> None:
-    """UserError if the output ``out`` is one of the command's ``inputs``, or an output folder
-    that holds one of them: writing it would destroy the input, with or without force."""
+    """UserError if the output ``out`` is one of the command's ``inputs``, lies in an input
+    folder where it is (or would be taken for) an input (an existing file, or a ``.mcap``),
+    or is an output folder that holds one of them: writing it would destroy the input, with
+    or without force. A name too long is refused first (``check_name_length``)."""
     if out is None:
         return
+    out = check_name_length(out)
     for i in inputs:
         if i is None:
             continue
+        i = Path(i)
         if same_file(out, i):
             raise UserError(f"{out}: the output is the input {i}; choose another output path")
-        if Path(out).is_dir() and Path(i).resolve().is_relative_to(Path(out).resolve()):
+        if i.is_dir() and out.resolve().is_relative_to(i.resolve()) and (out.exists() or out.suffix == ".mcap"):
+            raise UserError(f"{out}: the output is an input in the folder {i}; choose another output path")
+        if out.is_dir() and i.resolve().is_relative_to(out.resolve()):
             raise UserError(f"{out}: the output folder holds the input {i}; choose another output folder")
 
 

@@ -84,7 +84,8 @@ def metric_agreement(a: dict, b: dict) -> dict:
 
 def agreement(runs_a: list, runs_b: list, paired_only: bool = False) -> dict:
     """The rule on every metric of the paired runs (``pair_runs``); ``agrees`` is True when
-    every metric agrees and the effect holds in B wherever it holds in A."""
+    every metric agrees and the effect holds in B wherever it holds in A, and None when the
+    rule cannot decide (a metric without a CI: fewer than 2 models; ``undecided`` names them)."""
     pairs, unpaired = pair_runs(runs_a, runs_b, paired_only)
     ma = [(ra.model, run_metrics(ra)) for ra, _ in pairs]
     mb = [(rb.model, run_metrics(rb)) for _, rb in pairs]
@@ -94,10 +95,12 @@ def agreement(runs_a: list, runs_b: list, paired_only: bool = False) -> dict:
     effect_in_a = bool(eff["a"]["ci_low"] is not None and eff["a"]["ci_low"] > 0)
     effect_in_b = bool(eff["b"]["ci_low"] is not None and eff["b"]["ci_low"] > 0)
     effect_holds = effect_in_b or not effect_in_a
+    undecided = [k for k, v in metrics.items() if v["agrees"] is None]
     every = all(v["agrees"] for v in metrics.values())
-    return {"pairs": len(pairs), "unpaired": unpaired, "models": sorted({ra.model for ra, _ in pairs}),
+    return {"pairs": len(pairs), "undecided": undecided, "unpaired": unpaired, "models": sorted({ra.model for ra, _ in pairs}),
             "metrics": metrics, "effect": EFFECT, "effect_in_a": effect_in_a, "effect_in_b": effect_in_b,
-            "effect_holds": effect_holds, "rel_tol": REL_TOL, "agrees": bool(every and effect_holds)}
+            "effect_holds": effect_holds, "rel_tol": REL_TOL,
+            "agrees": None if undecided else bool(every and effect_holds)}
 
 
 def table_lines(res: dict) -> list[str]:

@@ -8,7 +8,7 @@ from pathlib import Path
 from torobo_sim import __version__
 from torobo_sim.analysis import confounds, figures, fronts, latent, metrics, report, samples
 from torobo_sim.analysis.inputs import ensure_states, load_runs
-from torobo_sim.analysis.output import check_out_dir, prepare_out_dir
+from torobo_sim.analysis.output import check_out_dir, staged_out_dir
 from torobo_sim.fileio import write_json, write_text
 
 OUTPUT_NAMES = ("metrics.json", "report.md", "figures")
@@ -141,12 +141,12 @@ def analyze(items, out_dir, force: bool = False) -> dict:
     runs = read_logs(items)
     t1 = time.perf_counter()
     result, panels = compute(runs)
-    out_dir = prepare_out_dir(Path(out_dir), OUTPUT_NAMES, force)
     t2 = time.perf_counter()
-    result["figures"] = draw(runs, result, panels, out_dir / "figures")
-    t3 = time.perf_counter()
-    write_json(out_dir / "metrics.json", result)
-    write_text(out_dir / "report.md", report.render(result))
+    with staged_out_dir(Path(out_dir), OUTPUT_NAMES, force) as stage:  # replaces out_dir whole when complete
+        result["figures"] = draw(runs, result, panels, stage / "figures")
+        t3 = time.perf_counter()
+        write_json(stage / "metrics.json", result)
+        write_text(stage / "report.md", report.render(result))
     t4 = time.perf_counter()
     result["timing"] = {"read_s": t1 - t0, "compute_s": t2 - t1, "figures_s": t3 - t2, "write_s": t4 - t3,
                         "runs": len(runs)}

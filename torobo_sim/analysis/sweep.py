@@ -82,14 +82,21 @@ def _sort_key(v):
 def analyze_sweep(folder, out_dir=None, force: bool = False) -> dict:
     """Read DIR's index, write sweep.json, sweep.md and figures/ into ``out_dir`` (default
     DIR/analysis); returns the result with its figures."""
-    from torobo_sim.analysis.output import prepare_out_dir
+    from torobo_sim.analysis.output import staged_out_dir
 
     folder = Path(folder)
     axes = sweep_axes(folder)
     if axes is None:
         raise UserError(f"{folder}: no {INDEX_NAME} with a grid of two or more points")
     rows, _keys = read_index(folder)
-    out_dir = prepare_out_dir(Path(out_dir) if out_dir else folder / "analysis", OUTPUT_NAMES, force)
+    out_dir = Path(out_dir) if out_dir else folder / "analysis"
+    with staged_out_dir(out_dir, OUTPUT_NAMES, force) as stage:  # replaces out_dir whole when complete
+        result = _write_sweep_analysis(folder, axes, rows, stage)
+    result["out_dir"] = out_dir
+    return result
+
+
+def _write_sweep_analysis(folder: Path, axes, rows, out_dir: Path) -> dict:
     result = {"generated_by": "torobo-sim analyze (sweep)", "version": __version__, "folder": str(folder),
               "axes": axes, "rules": {"replicates": "a model's runs under several seeds are averaged first; n = models",
                                       "ci": "95% Student-t across models; regime effects paired per model (high minus low)"},
@@ -107,7 +114,6 @@ def analyze_sweep(folder, out_dir=None, force: bool = False) -> dict:
                 result["skipped"].append(f"{task} {policy}: {len(axes)} grid axes; figures are drawn for one or two")
     write_json(out_dir / "sweep.json", _clean(result))
     write_text(out_dir / "sweep.md", render(result))
-    result["out_dir"] = out_dir
     return result
 
 

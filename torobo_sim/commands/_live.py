@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 DEFAULT_WAIT_S = 60.0
+MAX_WAIT_S = 3600.0  # the longest --wait for a Foxglove client (an hour; inf is refused)
 
 
 def add_live_arguments(p) -> None:
@@ -39,8 +40,8 @@ def live_sinks(args) -> list:
         return []
     if args.wait is not None and not args.foxglove:
         raise UserError("--wait waits for a Foxglove client: it needs --foxglove")
-    if args.wait is not None and not args.wait > 0:
-        raise UserError(f"--wait {args.wait:g}: must be a positive number of seconds")
+    if args.wait is not None and not 0 < args.wait <= MAX_WAIT_S:
+        raise UserError(f"--wait {args.wait:g}: must be a positive number of seconds, at most {MAX_WAIT_S:g}")
     announce = _announce
     if args.foxglove:
         from torobo_sim.live.foxglove_sink import FoxgloveSink

@@ -20,6 +20,9 @@ def run(args):
     from torobo_sim.analysis.sweep import analyze_sweep, sweep_axes
     from torobo_sim.errors import UserError
 
+    from torobo_sim.fileio import refuse_same
+
+    refuse_same(args.out, *args.runs)  # --force replaces the whole folder: never one holding an input
     if len(args.runs) == 1 and Path(args.runs[0]).is_dir() and sweep_axes(args.runs[0]):
         res = analyze_sweep(args.runs[0], args.out, force=args.force)
         print(f"sweep over {', '.join(res['axes'])}: {sum(len(e) for p in res['effects'].values() for e in p.values())} "

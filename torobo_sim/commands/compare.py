@@ -19,13 +19,18 @@ def run(args):
     from torobo_sim.analysis.agreement import Unpaired, agreement, table_lines
     from torobo_sim.analysis.inputs import load_runs
     from torobo_sim.errors import UserError
-    from torobo_sim.fileio import check_output_path, write_json
+    from torobo_sim.fileio import check_output_path, refuse_same, write_json
 
+    refuse_same(args.json, args.runs_a, args.runs_b)
     out = None if args.json is None else check_output_path(Path(args.json), args.force)
     try:
         res = agreement(load_runs([args.runs_a], states=False), load_runs([args.runs_b], states=False), args.paired_only)
     except Unpaired as e:
         raise UserError(f"{e} (--paired-only leaves them out)") from None
+    if res["agrees"] is None:  # neither "agree" nor "do not agree": the rule needs replicates
+        k = res["undecided"][0]
+        raise UserError(f"{args.runs_a} vs {args.runs_b}: cannot decide: {len(res['undecided'])} metric(s), e.g. {k}, "
+                        f"have {res['metrics'][k]['why']} ({len(res['models'])} paired model(s))")
     res.update(runs_a=args.runs_a, runs_b=args.runs_b)
     print(f"{res['pairs']} paired runs, {len(res['models'])} models (replicates)"
           + (f"; {res['unpaired']} unpaired left out" if res["unpaired"] else ""))

@@ -24,7 +24,11 @@ def configure(p):
 
 
 def run(args):
+    from torobo_sim.commands.run import episode_inputs
+    from torobo_sim.fileio import refuse_same
     from torobo_sim.runner.interact import run_interactive
+
+    refuse_same(args.out, *episode_inputs(args))
 
     print("torobo-sim interact: double-click an arm link to select it, Ctrl + right-drag to pull it; "
           "close the window to end", flush=True)

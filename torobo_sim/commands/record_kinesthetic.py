@@ -16,10 +16,10 @@ def configure(p):
 def run(args):
     from torobo_sim.errors import UserError
     from torobo_sim.fileio import check_output_path
-    from torobo_sim.runner.kinesthetic import record, save
+    from torobo_sim.runner.kinesthetic import MAX_STEPS, record, save
 
-    if args.steps <= 0:
-        raise UserError(f"--steps {args.steps}: must be a positive integer")
+    if not 1 <= args.steps <= MAX_STEPS:
+        raise UserError(f"--steps {args.steps}: must be 1..{MAX_STEPS:,}")
     out = check_output_path(args.out, args.force)
     arrays, meta = record(args.seed, args.steps)
     save(out, arrays, meta)

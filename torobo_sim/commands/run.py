@@ -54,11 +54,22 @@ def parse_overrides(items):
     return out
 
 
+def episode_inputs(args) -> list:
+    """The files a run reads (a task file, the model, a policy file): its output may be none."""
+    from torobo_sim.policies import is_learned, policy_file
+
+    policy = getattr(args, "policy", None)
+    return [args.task if str(args.task).endswith(".toml") else None, getattr(args, "model", None),
+            policy_file(policy) if policy and is_learned(policy) else None]
+
+
 def run(args):
     from torobo_sim.commands._live import live_sinks
+    from torobo_sim.fileio import refuse_same
     from torobo_sim.runner.progress import step_progress
     from torobo_sim.runner.closed_loop import run_episode
 
+    refuse_same(args.out, *episode_inputs(args))
     live = live_sinks(args)
     with step_progress(f"{args.task} {args.policy}") as progress:
         res = run_episode(args.task, args.model, policy=args.policy, seed=args.seed, steps=args.steps,

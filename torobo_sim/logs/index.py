@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from torobo_sim.errors import UserError
 from torobo_sim.fileio import atomic_path
 
 INDEX_NAME = "index.parquet"
@@ -18,7 +19,8 @@ def index_path(folder) -> Path:
 
 
 def read_index(folder) -> tuple[list[dict], list[str]]:
-    """(rows, grid keys) of the folder's index; ([], []) if it has none or it cannot be read."""
+    """(rows, grid keys) of the folder's index; ([], []) if it has none or it cannot be read;
+    UserError if its grid keys are not a JSON list of names."""
     import pyarrow.parquet as pq
 
     path = index_path(folder)
@@ -29,7 +31,14 @@ def read_index(folder) -> tuple[list[dict], list[str]]:
     except Exception:  # noqa: BLE001 - a damaged index counts as none (the logs are the record)
         return [], []
     meta = table.schema.metadata or {}
-    return table.to_pylist(), json.loads(meta.get(GRID_KEYS_META, b"[]"))
+    try:
+        keys = json.loads(meta.get(GRID_KEYS_META, b"[]"))
+    except (ValueError, UnicodeDecodeError):
+        keys = None
+    if not isinstance(keys, list) or not all(isinstance(k, str) for k in keys):
+        raise UserError(f"{path}: grid keys in the index's metadata are not a JSON list of names "
+                        f"({meta.get(GRID_KEYS_META, b'')[:40]!r}); rewrite it with the sweep command")
+    return table.to_pylist(), keys
 
 
 def write_index(folder, columns: dict, grid_keys) -> Path:

@@ -6,6 +6,11 @@ reads the records in order with the mcap library's stream reader (CRCs checked),
 record up to the first damaged or truncated one (a chunk is kept whole or not at all), and
 writes them to a new MCAP with its index and footer, plus a ``recovered`` metadata record
 holding the step count. No MCAP parsing of our own.
+
+Only this project's logs are recovered: a partial whose records hold no ``run`` metadata
+record (another program's MCAP named ``.partial``) is refused, as is an
+output path equal to the partial itself, and a message on a channel the file never
+registered (a damaged or forged file) ends the recovery with one line, nothing written.
 """
 
 from __future__ import annotations
@@ -19,7 +24,7 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
 
 from torobo_sim.errors import UserError
-from torobo_sim.fileio import atomic_write, check_output_path, clear_stale_lock, lock_holder
+from torobo_sim.fileio import atomic_write, check_output_path, clear_stale_lock, lock_holder, refuse_same
 from torobo_sim.logs import schema
 
 _TOKEN = re.compile(r"^(?P<log>.+)\.[0-9a-f]{8}\.partial$")
@@ -60,6 +65,27 @@ def read_complete_records(path: Path):
     return header, records, stop
 
 
+def check_own_log(path: Path, records) -> None:
+    """UserError unless the records are this project's log: a ``run`` metadata record (with
+    its ``log_schema`` or its checksum), and every message on a channel registered before it."""
+    runs = [r for r in records if isinstance(r, Metadata) and r.name == schema.RUN_METADATA]
+    if not runs or not {"log_schema", schema.METADATA_CHECKSUM} & set(runs[0].metadata):
+        raise UserError(f"{path}: not a torobo_sim run log (no '{schema.RUN_METADATA}' metadata record); "
+                        "nothing recovered")
+    registered, schemas = set(), {0}
+    for r in records:
+        if isinstance(r, Schema):
+            schemas.add(r.id)
+        elif isinstance(r, Channel):
+            if r.schema_id not in schemas:
+                raise UserError(f"{path}: channel {r.id} ({r.topic[:40]}) names schema {r.schema_id}, never registered; "
+                                "nothing recovered")
+            registered.add(r.id)
+        elif isinstance(r, Message) and r.channel_id not in registered:
+            raise UserError(f"{path}: a message on channel {r.channel_id}, never registered (a damaged or forged "
+                            "file); nothing recovered")
+
+
 def recover(partial, out=None, force: bool = False) -> dict:
     """Write the complete chunks of ``partial`` as a valid log at ``out`` (default: the
     partial's name without ``.<token>.partial``); returns {'path', 'steps', 'stop'}.
@@ -70,6 +96,7 @@ def recover(partial, out=None, force: bool = False) -> dict:
     if not partial.name.endswith(".partial"):
         raise UserError(f"{partial}: expected a killed run's .partial file")
     out = Path(out) if out is not None else default_output(partial)
+    refuse_same(out, partial)
     holder = lock_holder(default_output(partial))
     if holder is not None:
         raise UserError(f"{partial}: still being written ({holder})")
@@ -80,6 +107,7 @@ def recover(partial, out=None, force: bool = False) -> dict:
         raise
     except Exception as e:  # noqa: BLE001 - a file that is no MCAP at all
         raise UserError(f"{partial}: not an MCAP file ({type(e).__name__})") from None
+    check_own_log(partial, records)
     channels = {r.id: r for r in records if isinstance(r, Channel)}
     step_channels = {i for i, c in channels.items() if c.topic == schema.STEP_TOPIC}
     steps = sum(isinstance(r, Message) and r.channel_id in step_channels for r in records)

@@ -10,6 +10,12 @@ SIGKILL or a power loss loses at most the last chunk's steps; ``torobo-sim recov
 such a ``.partial`` into a valid log (``logs.recover``). The ``run`` metadata carries
 ``metadata_sha256``, a checksum of its own content (``schema.metadata_checksum``), checked
 on read.
+
+An interrupted run never replaces a finished log: when the ``interrupted`` record has been
+written (``add_metadata(schema.INTERRUPTED_METADATA, ...)``) and a file already stands at the
+final path (a run under ``force``), ``close()`` finishes the log beside it as
+``NAME.interrupted.mcap`` (``interrupted_path``; an older interrupted log there is replaced)
+and says so on stderr; the old result is left as it was.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ import contextlib
 import json
 import os
 import secrets
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +52,8 @@ class RunLogWriter:
 
     def __init__(self, path, metadata: dict, force: bool = False, chunk_steps: int = CHUNK_STEPS):
         self.path = check_output_path(path, force)
+        self.final_path = self.path      # where close() put the log (``interrupted_path`` beside an old one)
+        self.interrupted = False
         self.chunk_steps = int(chunk_steps)
         self._lock = output_lock(self.path).acquire()
         self._file = None
@@ -142,20 +151,32 @@ class RunLogWriter:
         self._writer = _Tee(self._writer, tap)
 
     def add_metadata(self, name: str, data: dict) -> None:
+        if name == schema.INTERRUPTED_METADATA:
+            self.interrupted = True
         with self._guard():
             self._writer.add_metadata(name, {k: _as_text(v) for k, v in data.items()})
 
     def close(self) -> Path:
         """Finish the MCAP, fsync it, move it to its final path and release the lock."""
         if self._file is None or self._file.closed:
-            return self.path
+            return self.final_path
+        target = self.path
+        if self.interrupted and self.path.exists():  # never an interrupted run over a finished one
+            target = interrupted_path(self.path)
         with self._guard():
             self._writer.finish()
             sync_file(self._file)
             self._file.close()
-            commit(self._partial, self.path)
+            if target == self.path:
+                commit(self._partial, target)
+            else:
+                with output_lock(target):
+                    commit(self._partial, target)
         self._lock.release()
-        return self.path
+        self.final_path = target
+        if target != self.path:
+            print(f"{self.path} exists: the interrupted run is kept beside it as {target}", file=sys.stderr)
+        return target
 
     def discard(self) -> None:
         """Abandon the log: no partial output is left behind, and the lock is released."""
@@ -164,6 +185,13 @@ class RunLogWriter:
                 self._file.close()
             self._partial.unlink(missing_ok=True)
         self._lock.release()
+
+
+def interrupted_path(path) -> Path:
+    """``NAME.mcap`` -> ``NAME.interrupted.mcap``: where an interrupted run goes when a log
+    already stands at its path."""
+    path = Path(path)
+    return path.with_name(f"{path.stem}.interrupted{path.suffix}")
 
 
 def _open_partial(path: Path):

@@ -12,7 +12,7 @@ import rerun as rr
 
 from torobo_sim import regime
 from torobo_sim.errors import UserError
-from torobo_sim.fileio import atomic_path, check_output_path
+from torobo_sim.fileio import atomic_write, check_output_path, refuse_same
 from torobo_sim.logs.reader import logged_geoms, read_run, read_transforms
 from torobo_sim.logs.rerun_scene import (APP_ID, SERIES, blueprint, joint_labels, log_poses, log_static, log_steps,
                                          regime_colours)
@@ -51,24 +51,39 @@ def log_run(rec: rr.RecordingStream, path) -> dict:
     return info
 
 
+FLUSH_TIMEOUT_S = 30.0  # the most rerun may take to hand over what was logged
+
+
 def replay(path, out, force: bool = False, connect: str | None = None, spawn: bool = False) -> dict:
     """Write ``out`` (.rrd) from the log at ``path`` (temp file, renamed when complete);
     with ``connect`` (a viewer's gRPC URL) or ``spawn`` also stream to a viewer."""
+    refuse_same(out, path)
     path, out = Path(path), check_output_path(out, force)
     if not path.is_file():
         raise UserError(f"{path}: no such log file")
     read_run(path, states=False)  # fail on a bad log before anything is created
     rec = rr.RecordingStream(APP_ID, recording_id=f"{path.stem}")
-    with atomic_path(out, suffix=".rrd") as tmp:
-        sinks = [rr.FileSink(str(tmp))]
-        if spawn:
-            rec.spawn(connect=False)
-            sinks.append(rr.GrpcSink())
-        elif connect:
-            sinks.append(rr.GrpcSink(connect))
+    # The recording is encoded into memory (rerun's BinaryStream) and written by this process
+    # (fileio.atomic_write): a full disk is then a one-line error within moments, and SIGINT
+    # stops it (rerun's own file writer, a thread of its own, retries a full disk without end
+    # and holds the interpreter in its flush). A run's recording is a few MB.
+    stream = rec.binary_stream()
+    sinks = [stream]
+    if spawn:
+        rec.spawn(connect=False)
+        sinks.append(rr.GrpcSink())
+    elif connect:
+        sinks.append(rr.GrpcSink(connect))
+    try:
         rec.set_sinks(*sinks, default_blueprint=blueprint())
         info = log_run(rec, path)
-        rec.flush()
+        rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+        data = stream.read(flush=True, flush_timeout_sec=FLUSH_TIMEOUT_S) or b""
+    except RuntimeError as e:  # a viewer that never answers: rerun's flush times out
+        raise UserError(f"{out}: rerun could not finish the recording ({str(e).splitlines()[0][:120]})") from None
+    finally:
         rec.disconnect()
+    with atomic_write(out) as f:
+        f.write(data)
     info["out"] = str(out)
     return info

@@ -42,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from torobo_sim import __version__, paths
+from torobo_sim import __version__
 from torobo_sim.analysis import samples
 from torobo_sim.analysis.samples import dwell_statistics, high_w
 from torobo_sim.errors import UserError
@@ -286,9 +286,59 @@ def write_task_file(path: Path, sections: dict) -> None:
     write_text(path, text)
 
 
-def write_details(name: str, data: dict) -> Path:
-    out = paths.ANALYSIS_DIR / "calibration" / f"{name}.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
+def result_names(task: str, part: str, task_files) -> list[str]:
+    """The files a calibration writes into its result folder."""
+    names = [f"{task}_{part}.json"] + ([f"{task}_er.png"] if part == "regulation" else [])
+    return names + [Path(f).name for f in task_files]
+
+
+def prepare_result_dir(out, task: str, part: str, task_files, force: bool) -> Path:
+    """The result folder (default ``runs/calibrate/<task>/result``), checked before any run:
+    none of its files exists unless ``force``; created (with its parents) when new."""
+    from torobo_sim.analysis.output import check_out_dir
+
+    out = Path(out) if out else Path("runs") / "calibrate" / task / "result"
+    names = result_names(task, part, task_files)
+    if len({Path(f).name for f in task_files}) != len(task_files):
+        raise UserError(f"task files {', '.join(map(str, task_files))}: two share a name; their copies in {out} would collide")
+    if not out.parent.exists() and not Path(out).exists():
+        out.parent.mkdir(parents=True, exist_ok=True)
+    check_out_dir(out, names, force)
+    out.mkdir(exist_ok=True)
+    return out
+
+
+def write_result(sections: dict, out: Path, write_task: bool, force: bool) -> int:
+    """Each task file's new text (``sections``: task file -> tables) as a copy in ``out``;
+    with ``write_task`` also into the task file itself, which needs ``force`` where its text
+    would change (one-line UserError otherwise, the copies kept). Returns 0."""
+    texts = {}
+    for f, tables in sections.items():
+        copy = Path(out) / Path(f).name
+        write_text(copy, Path(f).read_text())
+        try:
+            write_task_file(copy, tables)  # the tables set, and the new text checked to load
+        except BaseException:
+            copy.unlink(missing_ok=True)
+            raise
+        texts[f] = copy.read_text()
+        print(f"calibrated copy of {f} -> {copy}")
+    if not write_task:
+        print("task files unchanged (--write-task writes the values into them)")
+        return 0
+    differ = [f for f, text in texts.items() if Path(f).read_text() != text]
+    if differ and not force:
+        raise UserError(f"{differ[0]}: its tables differ from the calibrated values; force replaces them "
+                        f"(the calibrated copy is in {out})")
+    for f, text in texts.items():
+        if f in differ:
+            write_text(f, text)
+            print(f"written to {f}")
+    return 0
+
+
+def write_details(name: str, data: dict, folder) -> Path:
+    out = Path(folder) / f"{name}.json"
     write_text(out, json.dumps(data, indent=1, sort_keys=True, default=_jsonable) + "\n")
     return out
 
@@ -301,10 +351,9 @@ def _jsonable(x):
     raise TypeError(type(x))
 
 
-def er_figure(name: str, high: dict, low: dict, regulation: dict | None) -> Path:
-    """``analysis/calibration/<task>_er.png``: the preliminary runs' E_r with the thresholds."""
+def er_figure(name: str, high: dict, low: dict, regulation: dict | None, folder) -> Path:
+    """``FOLDER/<task>_er.png``: the preliminary runs' E_r with the thresholds."""
     from torobo_sim.analysis.figures import er_distribution_figure
 
-    out = paths.ANALYSIS_DIR / "calibration" / f"{name}_er.png"
-    out.parent.mkdir(parents=True, exist_ok=True)
+    out = Path(folder) / f"{name}_er.png"
     return er_distribution_figure(name, high, low, regulation, out)

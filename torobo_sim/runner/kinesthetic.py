@@ -19,6 +19,16 @@ from torobo_sim.errors import UserError
 # A firmer grip than the task default (400 N/m, 60 N): the passive arm must follow the
 # human closely for the recording to resemble the intended movement.
 DEFAULT_HUMAN = {"stiffness": 2000.0, "damping": 100.0, "max_force": 100.0}
+# The longest recording (network steps at 10 Hz): 100,000 steps are 2.8 hours of teaching and
+# about 10 MB of arrays; the shipped recordings have 2,000. Checked before any allocation.
+MAX_STEPS = 100_000
+
+
+def check_steps(steps: int) -> int:
+    """UserError unless 1 <= steps <= MAX_STEPS."""
+    if not 1 <= steps <= MAX_STEPS:
+        raise UserError(f"steps {steps}: expected 1..{MAX_STEPS:,} network steps")
+    return int(steps)
 
 
 def record(seed: int, steps: int, human: dict | None = None):
@@ -28,8 +38,7 @@ def record(seed: int, steps: int, human: dict | None = None):
     from torobo_sim.env.sim import Simulation
     from torobo_sim.robot.joints import OBSERVED_JOINTS, normalise
 
-    if steps <= 0:
-        raise UserError(f"steps {steps}: must be a positive integer")
+    check_steps(steps)
     hp = dict(DEFAULT_HUMAN, **(human or {}), seed=int(seed))
     protocol = make_protocol("kinesthetic", ["interaction"] * steps, [LESS_CONSTRAINED] * steps, hp,
                              description="kinesthetic teaching, less-constrained human")

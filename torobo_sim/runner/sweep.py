@@ -349,7 +349,12 @@ def _collect(r: RunPlan, ref, latency: float, tries: int) -> Outcome:
         msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         return Outcome(r, "failed", message=f"{type(e).__name__} after {tries} tries: {msg}"[:500], latency_s=latency)
     if res["status"] in ("done", "interrupted"):
-        with atomic_write(r.out) as f:
+        out = r.out
+        if res["status"] == "interrupted" and out.exists():  # never over a finished log (--force)
+            from torobo_sim.logs.writer import interrupted_path
+
+            out = interrupted_path(out)
+        with atomic_write(out) as f:
             f.write(res["log"])
     return Outcome(r, res["status"], message=res.get("message", ""), wall_s=res.get("wall_s"),
                    task_s=res.get("task_s"), latency_s=latency,
