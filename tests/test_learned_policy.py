@@ -48,7 +48,7 @@ def test_free_segments():
 
 
 def test_trend_term_zero_is_the_study_rule_and_a_rising_error_switches_earlier():
-    base = dict(w_high=W_H, w_low=W_L, thr_low=0.01, thr_high=0.1, temp=0.001)
+    base = dict(w_high=W_H, w_low=W_L, thr_low=0.01, thr_high=0.1, temp=0.001, w_initial="high")
     rising = np.linspace(0.0, 0.2, 200)
     def first_low(params):
         r = MetaPriorRegulator(RegulationParams(**params), seed=1)

@@ -8,8 +8,8 @@ from torobo_sim.pvrnn.regulator import (MetaPriorRegulator, RegulationParams, p_
                                         sigmoid)
 
 # Fixtures: the study's published parameter sets (docs/calibration.md, task-file comments), not the calibrated ones.
-TASK12 = RegulationParams(w_high=1.0, w_low=0.01, thr_low=0.0005, thr_high=0.040, temp=0.005)
-TASK3 = RegulationParams(w_high=1.0, w_low=0.001, thr_low=0.005, thr_high=0.040, temp=0.001)
+TASK12 = RegulationParams(w_high=1.0, w_low=0.01, thr_low=0.0005, thr_high=0.040, temp=0.005, w_initial="high")
+TASK3 = RegulationParams(w_high=1.0, w_low=0.001, thr_low=0.005, thr_high=0.040, temp=0.001, w_initial="high")
 
 
 def _rate(params, start_high, e_r, n=20000, seed=0):

@@ -1,6 +1,6 @@
 """``torobo-sim experiment TASK [--models GLOB] [--policies a,b,c] --out DIR``."""
 
-from torobo_sim.commands.run import add_episode_arguments
+from torobo_sim.commands._args import add_episode_arguments
 from torobo_sim.policies import POLICIES, STUDY_POLICIES
 
 HELP = 'run all models x policies x seeds of a task on Ray (a preset of sweep)'  # the one line `torobo-sim --help` shows
@@ -19,7 +19,7 @@ def configure(p):
 
 def run(args):
     from torobo_sim.analysis.episode import experiment_table
-    from torobo_sim.commands.run import parse_overrides, parse_seeds
+    from torobo_sim.commands._args import parse_overrides, parse_seeds
     from torobo_sim.runner.experiment import run_experiment
     from torobo_sim.runner.sweep import report
 

@@ -7,10 +7,10 @@ HELP = "be the human: pull the robot's arms in MuJoCo's viewer, the PV-RNN live,
 
 
 def configure(p):
+    from torobo_sim.commands._args import add_set_argument, add_task_argument
     from torobo_sim.policies import POLICIES
 
-    p.add_argument("task", help="task name (task1, task2, task3) or a task .toml file: its network, "
-                                "regulation and ER settings")
+    add_task_argument(p, ": its network, regulation, ER and sensor settings")
     p.add_argument("--model", required=True, help="PV-RNN checkpoint (.pt)")
     p.add_argument("--out", required=True, metavar="RUN.mcap", help="the session's MCAP log")
     p.add_argument("--force", action="store_true", help="overwrite --out")
@@ -21,10 +21,11 @@ def configure(p):
                    help="cap on the mouse's pull (default: the task's human max_force)")
     p.add_argument("--scripted-hand", action="store_true",
                    help="keep the scripted human as a second hand, on the task's schedule")
+    add_set_argument(p)
 
 
 def run(args):
-    from torobo_sim.commands.run import episode_inputs
+    from torobo_sim.commands._args import episode_inputs, parse_overrides
     from torobo_sim.fileio import refuse_same
     from torobo_sim.runner.interact import run_interactive
 
@@ -33,6 +34,7 @@ def run(args):
     print("torobo-sim interact: double-click an arm link to select it, Ctrl + right-drag to pull it; "
           "close the window to end", flush=True)
     res = run_interactive(args.task, args.model, args.out, policy=args.policy, seed=args.seed, steps=args.steps,
-                          force=args.force, scripted_hand=args.scripted_hand, max_force=args.max_force)
+                          force=args.force, scripted_hand=args.scripted_hand, max_force=args.max_force,
+                          overrides=parse_overrides(args.set))
     print(f"{res.steps} steps ({res.ended}) in {res.wall_s:.1f} s, {res.switches} meta-prior switches -> {res.path}")
     return 0

@@ -8,7 +8,9 @@ HELP = "learn a regulation policy (CMA-ES on the meta-prior environment, episode
 def configure(p):
     from torobo_sim.runner import learn_policy as lp
 
-    p.add_argument("task", help="task name (task1, task2) or a task .toml file with free-generation phases")
+    from torobo_sim.commands._args import add_task_argument
+
+    add_task_argument(p, " with free-generation phases")
     weight = p.add_mutually_exclusive_group(required=True)
     weight.add_argument("--lambda", dest="lam", type=float, help="lambda of J = C + lambda * L_A (N*m per unit loss)")
     weight.add_argument("--lambda-scale", type=float,
@@ -32,7 +34,7 @@ def run(args):
 
     from tqdm import tqdm
 
-    from torobo_sim.commands.run import parse_seeds
+    from torobo_sim.commands._args import parse_seeds
     from torobo_sim.env.task import load_task, resolve_task
     from torobo_sim.errors import UserError
     from torobo_sim.fileio import check_output_path, refuse_same

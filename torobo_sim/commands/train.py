@@ -4,7 +4,9 @@ HELP = 'train a PV-RNN on the PFSM or Task 3 data'  # the one line `torobo-sim -
 
 
 def configure(p):
-    p.add_argument("--data", required=True, choices=("pfsm", "task3"), help="training data")
+    from torobo_sim.datasets import DATA_KINDS
+
+    p.add_argument("--data", required=True, choices=DATA_KINDS, help="training data (torobo_sim.datasets)")
     p.add_argument("--seed", type=int, required=True, help="weight/A/noise seed")
     p.add_argument("--epochs", type=int, help="number of epochs (default: the schedule's)")
     p.add_argument("--schedule", default="default", choices=("default", "paper"),

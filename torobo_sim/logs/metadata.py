@@ -74,11 +74,10 @@ def run_key(task_sha256: str, model_sha256: str, policy: str, seed: int, steps: 
 
 
 def run_metadata(task, model_path, model_sha256: str, model_data, spec, policy: str, seed: int, seeds: dict,
-                 steps: int, overrides: dict, sim, mode: str = "run", human: dict | None = None,
-                 version: str = __version__) -> dict:
+                 steps: int, overrides: dict, sim, mode: str = "run", version: str = __version__) -> dict:
     """The ``run`` record of a run (``RUN_FIELDS``): ``task`` a ``Task``, ``spec`` the policy's
-    ``PolicySpec``, ``sim`` the ``Simulation`` (rates and joints); ``human`` replaces the
-    task's ``[human]`` (interact)."""
+    ``PolicySpec``, ``sim`` the ``Simulation`` (rates and joints). An interactive session then
+    describes its person in ``human`` (``runner.interact``)."""
     from torobo_sim.logs.schema import LOG_SCHEMA
 
     if mode not in MODES:
@@ -91,7 +90,7 @@ def run_metadata(task, model_path, model_sha256: str, model_data, spec, policy: 
         "model": _stem(model_path), "model_sha256": model_sha256, "model_data": model_data,
         "policy": spec.name, "seed": int(seed), "seeds": seeds, "steps": int(steps),
         "regulation": sections["regulation"], "inference": sections["inference"],
-        "human": sections["human"] if human is None else human,
+        "human": sections["human"],
         "controller": sections["controller"], "sensor": sections["sensor"],
         "overrides": overrides, "version": version, "log_schema": LOG_SCHEMA,
         "network_hz": sim.network_hz, "physics_hz": sim.physics_hz, "observed_joints": list(sim.observed_joints),

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from torobo_sim.datasets import DATA_KINDS, KINESTHETIC, PFSM
 from torobo_sim.errors import OutputExists, UserError
 from torobo_sim.paths import MODELS_DIR, ROOT
 from torobo_sim.pvrnn.model import PVRNN, PVRNNConfig, State, free_energy, init_weights, reconstruction_error
@@ -53,13 +54,13 @@ def data_hash(x: np.ndarray, mask: np.ndarray) -> str:
 
 def load_data(kind: str, data_dir: Path | None = None):
     """-> (x (N, T, 4) float32, mask (N, T) float32, info dict). Task 3 sequences are padded."""
-    if kind == "pfsm":
+    if kind == PFSM:
         from torobo_sim.motion.primitives import generate_pfsm_dataset
 
         x, _ = generate_pfsm_dataset(n_sequences=10, n_cycles=200, seed=0)
         mask = np.ones(x.shape[:2], np.float32)
-        return x, mask, {"data": "pfsm", "data_seed": 0, "lengths": [x.shape[1]] * len(x)}
-    if kind == "task3":
+        return x, mask, {"data": PFSM, "data_seed": 0, "lengths": [x.shape[1]] * len(x)}
+    if kind == KINESTHETIC:
         data_dir = Path(data_dir or MODELS_DIR / "data")
         files = sorted(data_dir.glob(TASK3_GLOB))
         if not files:
@@ -78,8 +79,8 @@ def load_data(kind: str, data_dir: Path | None = None):
         mask = np.zeros((len(seqs), T), np.float32)
         for i, a in enumerate(seqs):
             x[i, : len(a)], mask[i, : len(a)] = a, 1.0
-        return x, mask, {"data": "task3", "files": [f.name for f in files], "lengths": [len(a) for a in seqs]}
-    raise UserError(f"unknown data {kind!r}: expected pfsm or task3")
+        return x, mask, {"data": KINESTHETIC, "files": [f.name for f in files], "lengths": [len(a) for a in seqs]}
+    raise UserError(f"unknown data {kind!r}: expected one of {', '.join(DATA_KINDS)}")
 
 
 # ---------------------------------------------------------------- the trainer
@@ -274,7 +275,7 @@ def train(data: str, seed: int, out, epochs: int | None = None, schedule: str = 
     wall = wall_before + time.perf_counter() - t_start
     tr.model.eval()
     quality = evaluate_model(tr.model, seed=quality_seed)
-    quality["bar_applies"] = info["data"] == "pfsm"  # the PFSM bar; Task 3 data has no PFSM
+    quality["bar_applies"] = info["data"] == PFSM  # the PFSM bar; Task 3 data has no PFSM
     last = tr.history[-1] if tr.history else {}
     meta = {"data": info["data"], "data_hash": dh, "data_info": info, "seed": int(seed), "epochs": tr.epoch,
             "schedule": schedule, "chunk_len": tr.L, "init": str(init) if init else None, "w_train": list(W_TRAIN), "lr": LR,

@@ -309,15 +309,15 @@ def check_seed(seed) -> int:
 
 def build_episode(task, model_path, policy: str = "adaptive", seed: int = 0, steps: int | None = None,
                   out_path=None, force: bool = False, overrides: dict | None = None, past_schedule: bool = False,
-                  regulated: bool = True, human=None, mode: str = "run", human_record: dict | None = None) -> Episode:
+                  regulated: bool = True, human=None, mode: str = "run") -> Episode:
     """Check every input (one-line UserErrors) and build the episode's parts; nothing is
     written. ``task``: a name, a path or a loaded ``Task``; its sections are checked once,
     with ``overrides`` and a policy file's values merged first (``env.task.load_task``).
     ``out_path`` None: no log is planned (the Gymnasium environments). ``steps`` beyond the
     task's schedule are refused unless ``past_schedule`` (an interactive session, whose
     steps past the schedule are free). ``regulated`` False: no regulator, the driver chooses
-    each w (the MetaPrior environment). ``human``: an injected human (``env.sim.ToroboTask``),
-    ``mode`` and ``human_record`` what the log's metadata says of the run and its human."""
+    each w (the MetaPrior environment). ``human``: an injected human (``env.sim.ToroboTask``);
+    ``mode``: what the log's metadata calls the run (``logs.metadata.MODES``)."""
     from torobo_sim.env.task import load_task
     from torobo_sim.human.plans import LESS_CONSTRAINED
     from torobo_sim.pvrnn.checkpoint import load_model
@@ -354,5 +354,5 @@ def build_episode(task, model_path, policy: str = "adaptive", seed: int = 0, ste
     regulator = (MetaPriorRegulator(task.regulation, policy=spec.rule, seed=seeds["regulator"],
                                     window=task.inference.window) if regulated else None)
     metadata = run_metadata(task, model_path, sha256_file(model_path), meta.get("data"), spec, policy, seed, seeds,
-                            total, overrides, sim, mode=mode, human=human_record)
+                            total, overrides, sim, mode=mode)
     return Episode(task, total, seeds, sim, er, regulator, metadata, out_path, force)

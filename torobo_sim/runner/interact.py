@@ -330,7 +330,7 @@ class _InteractHooks(StepHooks):
 
 def run_interactive(task, model_path, out_path, policy: str = "adaptive", seed: int = 0, steps: int | None = None,
                     force: bool = False, viewer=None, scripted_hand: bool = False, max_force: float | None = None,
-                    realtime: bool = True, on_step=None) -> InteractResult:
+                    realtime: bool = True, on_step=None, overrides: dict | None = None) -> InteractResult:
     """Run the PV-RNN live against the person's perturbations, logged to ``out_path``.
 
     The episode is the closed loop's (``runner.episode``: checks, simulation seen through the
@@ -340,11 +340,11 @@ def run_interactive(task, model_path, out_path, policy: str = "adaptive", seed: 
     in tests), or None to open MuJoCo's viewer (needs a display). ``on_step(t, viewer, sim)``:
     called before each network step's physics (a script that drags, as a person would). Ends
     after ``steps`` network steps (default one hour), when the viewer is closed, or on
-    SIGINT/SIGTERM; the log is finished with every completed step, also when the simulation
+    SIGINT/SIGTERM; ``overrides``: ``--set`` values, as for a run (e.g. a sensor fault, which the
+    network then sees through the sensor model). The log is finished with every completed step, also when the simulation
     diverges, and an early end writes the schema's interrupted record.
     """
     from torobo_sim.env.sim import SimulationDiverged
-    from torobo_sim.env.task import load_task
     from torobo_sim.runner.episode import build_episode
     from torobo_sim.runner.interrupt import StopFlag
 
@@ -352,24 +352,25 @@ def run_interactive(task, model_path, out_path, policy: str = "adaptive", seed: 
         raise UserError(f"max_force {max_force:g}: must be a positive number of newtons")
     if steps is not None and int(steps) <= 0:
         raise UserError(f"steps {steps}: must be positive")
-    task = load_task(task)
-    cap = float(task.human.max_force if max_force is None else max_force)
     made = []
 
     def person(model, data, scripted):
+        """The person, capped at ``max_force`` or the task's [human] max_force."""
+        cap = float(scripted.params.max_force if max_force is None else max_force)
         made.append(PerturbationHuman(model, data, cap, second_hand=scripted if scripted_hand else None))
         return made[-1]
 
-    human_record = {"kind": "mouse perturbation (MuJoCo viewer)", "max_force": cap,
-                    "scripted_second_hand": bool(scripted_hand),
-                    **({"scripted": task.human.as_dict()} if scripted_hand else {})}
     ep = build_episode(task, model_path, policy=policy, seed=seed,
                        steps=DEFAULT_MAX_STEPS if steps is None else steps, out_path=out_path, force=force,
-                       past_schedule=True, human=person, mode="interact", human_record=human_record)
+                       overrides=overrides, past_schedule=True, human=person, mode="interact")
+    task, human = ep.task, made[0]
+    cap = human.max_force
+    ep.metadata["human"] = {"kind": "mouse perturbation (MuJoCo viewer)", "max_force": cap,
+                            "scripted_second_hand": bool(scripted_hand),
+                            **({"scripted": task.human.as_dict()} if scripted_hand else {})}
     own_viewer = viewer is None
     if own_viewer:
         require_display()  # before the log is created
-    human = made[0]
     m, d = ep.sim.physics.model.ptr, ep.sim.physics.data.ptr
     ended = ""
     t0 = time.perf_counter()
