@@ -268,7 +268,7 @@ CASES = [
     ("sweep-unknown-key", ["sweep", "{d}/spec_key.toml", "--out", "{d}/sw"], 2, "unknown key 'colour'"),
     ("sweep-grid-not-a-set-key", ["sweep", "{d}/spec_grid.toml", "--out", "{d}/sw"], 2, "[human] has no field 'mood'"),
     ("sweep-max-parallel-zero", ["sweep", "{d}/spec_ok.toml", "--out", "{d}/sw", "--max-parallel", "0"], 2,
-     "max_parallel 0"),
+     "--max-parallel 0"),
     ("unknown-command", ["nosuch"], 2, "invalid choice: 'nosuch'"),
     # issue 21: hostile input (docs/robustness.md, "Security" and "Bounds")
     ("run-out-is-the-model", ["run", "task1", "--model", "{d}/int64.pt", "--out", "{d}/int64.pt", "--force"], 2,

@@ -120,9 +120,9 @@ def _spec(folder: Path, steps: int) -> Path:
     return spec
 
 
-def _sweep(spec: Path, out: Path) -> subprocess.Popen:
+def _sweep(spec: Path, out: Path, max_parallel: int = 1) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "torobo_sim.cli", "sweep", str(spec), "--out", str(out),
-                             "--max-parallel", "1"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             "--max-parallel", str(max_parallel)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
 def _is_loopback(ip: str) -> bool:
@@ -135,10 +135,11 @@ def _is_loopback(ip: str) -> bool:
 def test_a_local_sweep_listens_on_loopback_only(tmp_path):
     """Every listening TCP/UDP socket of the sweep's process tree (the driver, Ray's GCS,
     raylet, agents and workers) is on 127.0.0.1 or ::1 (or ::ffff:127.0.0.1), polled
-    through psutil while the sweep runs (what ``ss -ltnp`` shows)."""
+    through psutil while the sweep runs (what ``ss -ltnp`` shows). --max-parallel beyond the
+    machine's CPUs is capped, with a note."""
     import psutil
 
-    proc = _sweep(_spec(tmp_path, 60), tmp_path / "out")
+    proc = _sweep(_spec(tmp_path, 60), tmp_path / "out", max_parallel=10_000)
     seen, names = {}, set()
     try:
         while proc.poll() is None:
@@ -162,9 +163,27 @@ def test_a_local_sweep_listens_on_loopback_only(tmp_path):
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 0, err
+    assert f"note: 10000 runs at once asked for, this machine has {os.cpu_count()} CPUs" in err
     assert any("raylet" in n or "gcs" in n for n in names), names  # the poll saw Ray's own processes
     exposed = {addr: name for addr, name in seen.items() if not _is_loopback(addr[0])}
     assert not exposed, f"listening beyond loopback: {exposed}"
+
+
+SPEC_MISTAKE = """
+import sys
+from torobo_sim.cli import main
+rc = main(["sweep", sys.argv[1], "--out", sys.argv[2]])
+print(rc, "torch" in sys.modules, "ray" in sys.modules)
+"""
+
+
+def test_a_mistake_in_a_sweep_spec_is_named_before_torch_and_ray_load(tmp_path):
+    spec = tmp_path / "spec.toml"
+    spec.write_text(_spec(tmp_path, 5).read_text() + 'colour = "red"\n')
+    proc = subprocess.run([sys.executable, "-c", SPEC_MISTAKE, str(spec), str(tmp_path / "out")],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.stdout.split() == ["2", "False", "False"], proc.stdout + proc.stderr
+    assert "unknown key 'colour'" in proc.stderr and not (tmp_path / "out").exists()
 
 
 def test_two_sweeps_of_the_same_runs_into_two_folders_both_finish(tmp_path):

@@ -14,9 +14,15 @@ def configure(p):
 
 
 def run(args):
-    from torobo_sim.runner.sweep import report, run_sweep
-    from torobo_sim.runner.sweep_spec import read_spec
+    from torobo_sim.errors import UserError
+    from torobo_sim.runner.sweep_spec import check_spec, read_spec
 
-    plan, outcomes = run_sweep(read_spec(args.spec), args.out, where=args.spec, address=args.address,
+    spec = read_spec(args.spec)
+    check_spec(spec, args.spec)  # a plain mistake is one line before torch, scipy and Ray are imported
+    if args.max_parallel is not None and args.max_parallel < 1:
+        raise UserError(f"--max-parallel {args.max_parallel}: expected a positive number of runs at once")
+    from torobo_sim.runner.sweep import report, run_sweep
+
+    plan, outcomes = run_sweep(spec, args.out, where=args.spec, address=args.address,
                                max_parallel=args.max_parallel, force=args.force)
     return report(plan, outcomes)
