@@ -117,6 +117,25 @@ def _hostile_mcaps(folder: Path) -> None:
         w.add_metadata(schema.RUN_METADATA, schema.seal_metadata({"task": "task1"}))
         w.add_message(7, 0, b"\x08\x01", 0)
         w.finish()
+    from mcap.reader import make_reader
+
+    with open(folder / "logs" / "short.mcap", "rb") as f, open(folder / "legacy.mcap", "wb") as g:
+        r, w = make_reader(f), Writer(g)  # a legacy log (no checksum) with a non-numeric seed
+        w.start()
+        for m in r.iter_metadata():
+            md = dict(m.metadata)
+            if m.name == schema.RUN_METADATA:
+                md.pop(schema.METADATA_CHECKSUM, None)
+                md["seed"] = "abc"
+            w.add_metadata(m.name, md)
+        schemas, channels = {}, {}
+        for sch, ch, msg in r.iter_messages():
+            if sch.id not in schemas:
+                schemas[sch.id] = w.register_schema(sch.name, sch.encoding, sch.data)
+            if ch.id not in channels:
+                channels[ch.id] = w.register_channel(ch.topic, ch.message_encoding, schemas[sch.id], dict(ch.metadata))
+            w.add_message(channels[ch.id], msg.log_time, msg.data, msg.publish_time, msg.sequence)
+        w.finish()
     (folder / "badindex").mkdir()
     table = pa.table({"path": ["a.mcap", "b.mcap"]}).replace_schema_metadata({b"torobo_sim.grid_keys": b"{not json"})
     pq.write_table(table, folder / "badindex" / "index.parquet")
@@ -293,6 +312,8 @@ CASES = [
     ("compare-cannot-decide", ["compare", "{d}/logs", "{d}/logs"], 2, "cannot decide"),
     ("analyze-out-is-the-logs", ["analyze", "{d}/logs", "--out", "{d}/logs", "--force"], 2, "the output is the input"),
     ("analyze-out-holds-the-logs", ["analyze", "{d}/logs", "--out", "{d}", "--force"], 2, "holds the input"),
+    ("analyze-legacy-log-non-numeric", ["analyze", "{d}/legacy.mcap", "--out", "{d}/an2"], 2,
+     "run metadata seed = 'abc': expected an integer"),
     ("analyze-index-grid-not-json", ["analyze", "{d}/badindex"], 2, "not a JSON list of names"),
     ("train-init-is-the-out", ["train", "--data", "pfsm", "--seed", "0", "--init", "{d}/exists.pt", "--out", "{d}/exists.pt",
                                "--force"], 2, "the output is the input"),

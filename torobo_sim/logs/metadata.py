@@ -124,6 +124,9 @@ class RunMetadata:
         if missing:
             raise UserError(f"{path}: run metadata lacks {missing[0]!r} (written by torobo_sim "
                             f"{record.get('version', '?')}, before the run-metadata schema): rerun it")
+        bad = next((k for k in ("seed", "log_schema") if isinstance(record[k], bool) or not isinstance(record[k], int)), None)
+        if bad is not None:  # a legacy log without a checksum may hold anything
+            raise UserError(f"{path}: run metadata {bad} = {str(record[bad])[:40]!r}: expected an integer")
         return cls(fields=dict(record))
 
     def __getitem__(self, key):
