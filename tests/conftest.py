@@ -32,3 +32,15 @@ def signalled_run():
         return proc.returncode, err
 
     return run
+
+
+def _study_tasks():
+    from torobo_sim.env.task import load_task, task_files
+    from torobo_sim.paths import TASKS_DIR
+
+    return {f.stem: load_task(f) for f in task_files(TASKS_DIR)}
+
+
+# The shipped task files by name: what synthetic logs of "the study's tasks" take their
+# schedule kind and regulation from (``analysis.synthetic.as_task``).
+STUDY = _study_tasks()

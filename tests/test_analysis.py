@@ -14,6 +14,7 @@ from torobo_sim.analysis.pipeline import analyze
 from torobo_sim.cli import main
 from torobo_sim.errors import UserError
 from torobo_sim.regime import is_high
+from conftest import STUDY  # the shipped task files, by name
 
 T_975_3 = 3.182446305284263  # Student-t quantile t(0.975, df = 3), from tables
 
@@ -63,11 +64,11 @@ KEPT_LOW = list(range(25, 30))
 def test_exclusion_rules_on_hand_sequence():
     phase, w = hand_columns()
     assert samples.transition_steps(w).tolist() == [20, 30]
-    keep = samples.summary_mask("task1", phase, w)
+    keep = samples.summary_mask(phase, w, structured=True)
     high = is_high(w, 1.0, 0.01)
     assert np.flatnonzero(keep & high).tolist() == KEPT_HIGH
     assert np.flatnonzero(keep & ~high).tolist() == KEPT_LOW
-    assert samples.summary_mask("task3", phase, w).all()  # Task 3: every step
+    assert samples.summary_mask(phase, w, structured=False).all()  # Task 3: every step
     # a settle window cut short by the next transition
     w2 = np.array([1, 1, 0.01, 0.01, 1, 1, 1, 1, 1, 1, 1])
     assert np.flatnonzero(samples.after_transition(w2)).tolist() == [2, 3, 4, 5, 6, 7, 8]
@@ -80,7 +81,7 @@ def write_hand_runs(folder):
     """Four models, Task 1: excess torque h_m on kept high-w steps, l_m on kept low-w steps,
     1000 on every step the rules must drop."""
     phase, w = hand_columns()
-    keep = samples.summary_mask("task1", phase, w)
+    keep = samples.summary_mask(phase, w, structured=True)
     high = is_high(w, 1.0, 0.01)
     paths = []
     for m, (h, l) in enumerate(zip(HIGH_BY_MODEL, LOW_BY_MODEL)):
@@ -143,7 +144,7 @@ def test_kpca_separates_two_clusters():
 @pytest.fixture(scope="module")
 def experiment(tmp_path_factory):
     folder = tmp_path_factory.mktemp("exp")
-    synthetic.write_experiment(folder / "runs", steps=600)
+    synthetic.write_experiment(folder / "runs", tasks=STUDY.values(), steps=600)
     return folder
 
 
@@ -176,7 +177,7 @@ def test_report_contains_every_table_and_figure(experiment, tmp_path):
 def test_statement_names_effects_that_do_not_hold(tmp_path):
     folder = tmp_path / "runs"
     for m in range(4):  # no regime effect at all
-        synthetic.write_simulated(folder / f"m{m}.mcap", "task3", f"m{m}", "adaptive", steps=300, model_index=m, effect=0.0)
+        synthetic.write_simulated(folder / f"m{m}.mcap", STUDY["task3"], f"m{m}", "adaptive", steps=300, model_index=m, effect=0.0)
     analyze([folder], tmp_path / "out")
     res = json.loads((tmp_path / "out" / "metrics.json").read_text())
     report = (tmp_path / "out" / "report.md").read_text()
@@ -240,7 +241,7 @@ def test_missing_run_metadata_is_named(tmp_path):
     wr = RunLogWriter(tmp_path / "nometa.mcap", {"model": "m", "policy": "adaptive"})
     wr.write_step({"step": 0, "time": 0.0, "phase": "free", "w": 1.0})
     wr.close()
-    with pytest.raises(UserError, match=r"nometa\.mcap.*'task'"):
+    with pytest.raises(UserError, match=r"nometa\.mcap: run metadata lacks 'run_key'"):
         analyze([tmp_path / "nometa.mcap"], tmp_path / "o")
 
 
@@ -254,7 +255,7 @@ def test_duplicate_runs_refused(tmp_path):
 # --- logs only --------------------------------------------------------------------------
 
 def test_analysis_imports_neither_torch_nor_mujoco(tmp_path):
-    synthetic.write_simulated(tmp_path / "r.mcap", "task3", "m", "adaptive", steps=120, robot=True)
+    synthetic.write_simulated(tmp_path / "r.mcap", STUDY["task3"], "m", "adaptive", steps=120, robot=True)
     code = f"""
 import sys
 from torobo_sim.cli import main

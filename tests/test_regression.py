@@ -8,9 +8,11 @@ import pytest
 
 from torobo_sim import paths
 from torobo_sim.fileio import sha256_file
-from torobo_sim.analysis.regression import PLANTED, RUN_SPEC, TOLERANCES, compare
+from torobo_sim.analysis.regression import PLANTED, TOLERANCES, compare
 from torobo_sim.cli import main
-from torobo_sim.runner.baseline import measure, metrics_of, planted_overrides, run_log
+from torobo_sim.runner.baseline import measure, metrics_of, planted_overrides, regression_spec, run_log
+
+RUN_SPEC = regression_spec()
 
 BASELINE = paths.ANALYSIS_DIR / "baseline.json"
 MODEL = paths.MODELS_DIR / RUN_SPEC["model"]

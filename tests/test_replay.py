@@ -9,6 +9,7 @@ from torobo_sim.analysis import synthetic
 from torobo_sim.cli import main
 from torobo_sim.logs.rerun_scene import SERIES_PATHS, body_archetypes
 from torobo_sim.logs.scene import rotate
+from conftest import STUDY  # the shipped task files, by name
 
 STEPS = 120
 
@@ -100,7 +101,7 @@ def test_replay_refuses_bad_input(tmp_path, capsys):
     assert main(["replay", str(tmp_path / "bad.mcap"), "--out", str(tmp_path / "bad.rrd")]) == 2
     assert "bad.mcap" in capsys.readouterr().err
     assert not (tmp_path / "bad.rrd").exists() and not list(tmp_path.glob(".bad.rrd*"))
-    log = synthetic.write_simulated(tmp_path / "ok.mcap", "task3", "m", "adaptive", steps=20)  # no robot logged
+    log = synthetic.write_simulated(tmp_path / "ok.mcap", STUDY["task3"], "m", "adaptive", steps=20)  # no robot logged
     assert main(["replay", str(log), "--out", str(tmp_path / "ok.rrd")]) == 0
     assert main(["replay", str(log), "--out", str(tmp_path / "ok.rrd")]) == 2  # exists, no --force
     ent = read_back(tmp_path / "ok.rrd")
@@ -109,7 +110,7 @@ def test_replay_refuses_bad_input(tmp_path, capsys):
 
 def test_a_log_without_w_low_is_refused_not_guessed(tmp_path, capsys):
     """The regime needs w_L (w >= sqrt(w_H w_L)): no second rule from w_H alone."""
-    reg = dict(synthetic.REGULATION["task1"])
+    reg = synthetic.as_task(STUDY["task1"]).values
     del reg["w_low"]
     cols = {"phase": np.array(["free"] * 10), "w": np.ones(10)}
     log = synthetic.write_log(tmp_path / "no_w_low.mcap", "task1", "m0", "adaptive", cols, regulation=reg)

@@ -7,13 +7,14 @@ import pytest
 
 from torobo_sim.analysis import synthetic
 from torobo_sim.cli import main
+from conftest import STUDY  # the shipped task files, by name
 
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     d = tmp_path_factory.mktemp("exp") / "runs"
-    synthetic.write_experiment(d, tasks=("task1", "task2"), steps=600)
-    synthetic.write_experiment(d, tasks=("task3",), steps=300, effect=0.0)  # Task 3: no regime effect at all
+    synthetic.write_experiment(d, tasks=(STUDY["task1"], STUDY["task2"]), steps=600)
+    synthetic.write_experiment(d, tasks=(STUDY["task3"],), steps=300, effect=0.0)  # Task 3: no regime effect at all
     return d
 
 

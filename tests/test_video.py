@@ -15,6 +15,7 @@ import pytest
 from torobo_sim import paths
 from torobo_sim.cli import main
 from torobo_sim.regime import RGB as REGIME_RGB
+from conftest import STUDY  # the shipped task files, by name
 
 STEPS = 100
 SMALL = ["--width", "320", "--height", "240"]
@@ -94,7 +95,7 @@ def test_render_video_refuses_bad_input(run_log, tmp_path, capsys):
     keep.write_bytes(b"keep")
     from torobo_sim.analysis import synthetic
 
-    bare = synthetic.write_simulated(tmp_path / "bare.mcap", "task3", "m", "adaptive", steps=20)  # no robot logged
+    bare = synthetic.write_simulated(tmp_path / "bare.mcap", STUDY["task3"], "m", "adaptive", steps=20)  # no robot logged
     cases = [
         ([str(tmp_path / "none.mcap"), "--video", str(tmp_path / "a.mp4")], "no such log file"),
         ([str(junk), "--video", str(tmp_path / "a.mp4")], "junk.mcap"),

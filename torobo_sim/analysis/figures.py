@@ -46,13 +46,13 @@ def timeseries_figure(run, path: Path, joints: bool = False) -> Path:
     t = s["step"]
     high = samples.run_regimes(run)
     free = np.asarray(s["phase"]) == "free"
-    reg = run.log.run.get("regulation", {})
+    reg = run.meta["regulation"]
     fig = Figure(figsize=(11, 9.5 if joints else 7))
     axes = list(fig.subplots(4 if joints else 3, 1, sharex=True,
                              gridspec_kw={"height_ratios": [2, 1, 1, 1] if joints else [1, 1, 1]}))
     if joints:
         ax = axes.pop(0)
-        names = run.log.run.get("observed_joints", [f"joint {i}" for i in range(4)])
+        names = run.meta["observed_joints"] or [f"joint {i}" for i in range(4)]
         for i in range(4):
             ax.plot(t, s["x_obs"][:, i], color=f"C{i}", lw=1.1, label=names[i])
             ax.plot(t, s["x_pred"][:, i], color=f"C{i}", lw=0.8, ls="--", alpha=0.8)

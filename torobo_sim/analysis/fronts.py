@@ -6,7 +6,6 @@ each learned policy against the study's rule, paired by model."""
 from __future__ import annotations
 
 from torobo_sim.analysis import objectives
-from torobo_sim.analysis.samples import STRUCTURED_TASKS
 from torobo_sim.analysis.stats import ci_excludes_zero, mean_ci, paired_difference
 
 STUDY_RULE = "adaptive"
@@ -47,7 +46,7 @@ def fronts(runs) -> dict:
     "pareto": [...], "versus_rule": {policy: {...}}} for the structured tasks present with
     two or more policies."""
     out = {}
-    for task in STRUCTURED_TASKS:
+    for task in sorted({r.task for r in runs if r.structured}):
         task_runs = [r for r in runs if r.task == task]
         per = {}
         for r in task_runs:

@@ -8,13 +8,12 @@ from pathlib import Path
 
 import numpy as np
 
-from torobo_sim.analysis import samples
+from torobo_sim import regime
 from torobo_sim.errors import UserError
 from torobo_sim.fileio import sha256_file
 from torobo_sim.logs import schema
+from torobo_sim.logs.metadata import RunMetadata
 from torobo_sim.logs.reader import RunLog, iter_topic, read_run
-
-REQUIRED_RUN_KEYS = ("task", "model", "policy", "regulation")
 
 
 @dataclass
@@ -30,7 +29,9 @@ class Run:
     w_high: float
     w_low: float
     log: RunLog
-    structured: bool = False  # summaries over interaction steps only (``samples.summary_mask``)
+    structured: bool      # summaries over interaction steps only (``samples.summary_mask``)
+    model_data: str       # what the model was trained on (tasks on the same data share a KPCA embedding)
+    meta: RunMetadata     # the run record (``logs.metadata``)
 
     @property
     def key(self) -> tuple:
@@ -62,22 +63,22 @@ def collect_log_paths(items) -> list[Path]:
 
 
 def load_run(path: Path, states: bool = True) -> Run:
-    """Read one log and its labels; UserError naming the file and the missing metadata key."""
+    """Read one log and its labels (``logs.metadata.RunMetadata``: every field the schema
+    names, no guess); UserError naming the file and the missing field."""
     log = read_run(path, states=states)
-    meta = log.run
-    for key in REQUIRED_RUN_KEYS:
-        if key not in meta:
-            raise UserError(f"{path}: run metadata lacks the field {key!r}")
-    if meta.get("log_schema", 1) < schema.LOG_SCHEMA:
-        raise UserError(f"{path}: log schema {meta.get('log_schema', 1)} (its excess torque and human force sit one "
+    raw = log.run
+    old = raw.get("log_schema")
+    if isinstance(old, int) and not isinstance(old, bool) and old < schema.LOG_SCHEMA:
+        raise UserError(f"{path}: log schema {raw['log_schema']} (its excess torque and human force sit one "
                         f"row late); analysis needs schema {schema.LOG_SCHEMA}: run it again")
-    reg = meta["regulation"]
-    if not isinstance(reg, dict) or "w_high" not in reg or "w_low" not in reg:
-        raise UserError(f"{path}: run metadata field 'regulation' lacks w_high/w_low")
-    return Run(path=Path(path), sha256=sha256_file(path), task=str(meta["task"]), model=str(meta["model"]),
-               policy=str(meta["policy"]), seed=meta.get("seed"), w_high=float(reg["w_high"]),
-               w_low=float(reg["w_low"]), log=log,
-               structured=bool(meta.get("structured", str(meta["task"]) in samples.STRUCTURED_TASKS)))
+    meta = RunMetadata.from_record(path, raw)
+    try:
+        w_high, w_low = regime.bounds(meta.regulation)
+    except ValueError as e:
+        raise UserError(f"{path}: {e}") from None
+    return Run(path=Path(path), sha256=sha256_file(path), task=meta.task, model=meta.model, policy=meta.policy,
+               seed=meta.seed, w_high=w_high, w_low=w_low, log=log, structured=meta.structured,
+               model_data=str(meta["model_data"]), meta=meta)
 
 
 def load_runs(items, states: bool = True, workers: int = 2) -> list[Run]:

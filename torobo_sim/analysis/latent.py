@@ -1,5 +1,6 @@
 """Latent organisation (docs/method.md, section 7): kernel PCA of one model's deterministic states
-and of its outputs, Tasks 1 and 2 in one shared embedding, Task 3 in its own."""
+and of its outputs; the tasks whose models are trained on the same data share one embedding
+(the study's Tasks 1 and 2, on PFSM models), a task on other data has its own (Task 3)."""
 
 from __future__ import annotations
 
@@ -9,15 +10,17 @@ from torobo_sim.analysis import samples
 from torobo_sim.analysis.inputs import ensure_states
 from torobo_sim.analysis.kpca import SEED, DegenerateSamples, Embedding
 
-GROUPS = (("task1", "task2"), ("task3",))  # the shipped tasks; any other task is a group of its own
 
-
-def groups(tasks) -> list[tuple[str, ...]]:
-    """The KPCA groups of the tasks present: ``GROUPS`` (those present), then each other
-    (custom) task in its own embedding."""
-    tasks = set(tasks)
-    shipped = {t for g in GROUPS for t in g}
-    return [g for g in GROUPS if tasks & set(g)] + [(t,) for t in sorted(tasks - shipped)]
+def groups(runs) -> list[tuple[str, ...]]:
+    """The KPCA groups of the runs' tasks: the tasks whose runs' models were trained on the same
+    data (``model_data`` of the run metadata), by name, one group per data set in the order
+    of its first task."""
+    by_data = {}
+    for r in sorted(runs, key=lambda r: r.task):
+        tasks = by_data.setdefault(r.model_data, [])
+        if r.task not in tasks:
+            tasks.append(r.task)
+    return sorted((tuple(t) for t in by_data.values()), key=lambda g: g[0])
 OUTPUT_FIELD = "x_pred"  # the network's output: the prior's one-step prediction (the robot's target)
 
 

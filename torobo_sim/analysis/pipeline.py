@@ -28,7 +28,7 @@ def compute(runs) -> dict:
                           "policy": r.policy, "seed": r.seed, "steps": len(r.log)} for r in runs],
               "rules": {"regime": "high where w >= sqrt(w_high * w_low) (run metadata 'regulation'), else low",
                         "replicates": "a model's runs under several seeds are averaged first; n = models",
-                        "structured_tasks": list(samples.STRUCTURED_TASKS),
+                        "structured_tasks": sorted({r.task for r in runs if r.structured}),
                         "structured_summary": "phase == 'interaction', minus the first settle_steps steps under each new w",
                         "other_tasks_summary": "all steps", "settle_steps": samples.SETTLE_STEPS,
                         "ci": "95% Student-t across models (n = models); paired differences per model"},
@@ -38,7 +38,7 @@ def compute(runs) -> dict:
     result["fronts"] = fronts.fronts(runs)
     result["kpca"], kpca_panels = {}, {}
     tasks = {r.task for r in runs}
-    for group in latent.groups(tasks):
+    for group in latent.groups(runs):
         k = latent.kpca_group(runs, [t for t in group if t in tasks])
         if k is not None:
             name = latent.group_name(k["tasks"])
@@ -127,7 +127,7 @@ def read_logs(items) -> list:
     """All runs' step channels, plus the latent states of the runs the KPCA uses (only
     those: the states are half of a log's messages)."""
     runs = load_runs(items, states=False)
-    for group in latent.groups({r.task for r in runs}):
+    for group in latent.groups(runs):
         for r in latent.pick_runs(runs, group)[1]:
             ensure_states(r)
     return runs

@@ -12,9 +12,11 @@ import math
 from torobo_sim.analysis import samples
 from torobo_sim.analysis.inputs import Run
 
-# The run: the first 400 steps of Task 1 (100 free, 200 with primitive A imposed, 100 free)
-# with the shipped model, adaptive regulation, seed 0.
-RUN_SPEC = {"task": "task1", "model": "pfsm_seed0.pt", "policy": "adaptive", "seed": 0, "steps": 400}
+# The run: the first 400 steps of the default task (``[task] default = true``: Task 1, 100 free,
+# 200 with primitive A imposed, 100 free) with its first shipped model, adaptive regulation,
+# seed 0; ``runner.baseline.regression_spec`` adds the task and the model, and
+# analysis/baseline.json records the whole spec.
+RUN = {"policy": "adaptive", "seed": 0, "steps": 400}
 
 # |value - baseline| <= abs + rel * |baseline| passes. Chosen so that run-to-run numerical
 # noise across machines passes while doubling the human's stiffness or halving the

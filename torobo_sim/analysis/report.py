@@ -107,10 +107,10 @@ def policy_statement(task: str, comparison: dict) -> str:
 def rules_text() -> list[str]:
     return [
         "- Regime of a step: high-w where the active meta-prior w >= sqrt(w_H·w_L) (for two-valued policies: w = w_H), else low-w.",
-        f"- Summary samples, {', '.join(samples.STRUCTURED_TASKS)} and any task whose schedule has free segments: "
+        "- Summary samples, any task whose schedule has free segments (the study's Tasks 1 and 2; the log's `structured`): "
         "interaction steps only (phase = 'interaction'), "
         f"without the first {samples.SETTLE_STEPS} steps under each new meta-prior (steps t0 .. t0+{samples.SETTLE_STEPS - 1} "
-        "after a regime transition at t0). Task 3 (and any task without free segments): every step. NaN values (a field a log could not fill) are not samples.",
+        "after a regime transition at t0). Any task without free segments (Task 3): every step. NaN values (a field a log could not fill) are not samples.",
         "- Within a run, each metric is averaged over its summary samples per regime; a model's runs under several human seeds are then averaged (one value per model and regime; neither time steps nor seeds are replicates).",
         "- Across models: mean and 95% Student-t CI, mean ± t(0.975, n−1)·s/√n; regime effect: the paired high − low difference per model, its mean and CI.",
         "- Policies: each run's metric averaged over all its summary samples (both regimes); paired adaptive − other-policy difference per model.",

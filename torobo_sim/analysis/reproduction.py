@@ -1,5 +1,5 @@
 """analysis/REPRODUCTION.md: the study's signature per task from the full experiments
-(four models x three tasks x three policies), the adaptive-against-fixed comparison and the
+(four models x the task files x three policies), the adaptive-against-fixed comparison and the
 figures, stated plainly, including the effects that did not appear."""
 
 from __future__ import annotations
@@ -12,7 +12,6 @@ from torobo_sim.analysis.report import (FIGURE_KINDS, SIGNATURE, confound_lines,
                                         policy_statement, policy_table, rules_text)
 from torobo_sim.policies import LEARNED_PREFIX, is_learned
 
-TASKS = ("task1", "task2", "task3")
 N_MODELS = 4
 ANSWER = {"holds": "yes", "not shown": "no (CI includes 0)", "reversed": "no: opposite (CI excludes 0)",
           "undefined": "no CI (a regime missing or < 2 models)"}
@@ -26,12 +25,18 @@ EFFECTS = (("lower instantaneous reconstruction error", ("recon_error",)),
            ("lower window-mean E_r", ("recon_error_avg",)))
 
 
+def result_tasks(result: dict) -> list[str]:
+    """The tasks of an analysis result (those with runs), by name: whatever task files ran."""
+    return sorted(result["runs"])
+
+
 def effects_table(result: dict) -> list[str]:
-    """The five effects x three tasks: the verdict of each (adaptive policy)."""
-    lines = ["| effect of low w | " + " | ".join(TASKS) + " |", "|---|" + "---|" * len(TASKS)]
+    """The five effects x the tasks: the verdict of each (adaptive policy)."""
+    tasks = result_tasks(result)
+    lines = ["| effect of low w | " + " | ".join(tasks) + " |", "|---|" + "---|" * len(tasks)]
     for name, metrics in EFFECTS:
         cells = []
-        for task in TASKS:
+        for task in tasks:
             eff = result["regime_effects"].get(task, {}).get(ADAPTIVE)
             if eff is None:
                 cells.append("no runs")
@@ -50,13 +55,11 @@ def calibration_lines(runs) -> list[str]:
     seen = {}
     for r in runs:
         seen.setdefault(r.task, r)
-    for task in TASKS:
-        if task not in seen:
-            continue
-        run = seen[task].log.run
-        reg, hum = run["regulation"], run.get("human", {})
+    for task in sorted(seen):
+        meta = seen[task].meta
+        reg, hum = meta["regulation"], meta["human"]
         try:
-            prov = tomllib.loads(run.get("task_file", "")).get("calibration", {})
+            prov = tomllib.loads(meta["task_file"]).get("calibration", {})
         except tomllib.TOMLDecodeError:
             prov = {}
         by = "; ".join(f"{k} (seeds {v.get('seeds')}" + (f", stage {v['stage']})" if "stage" in v else ")")
@@ -70,7 +73,7 @@ def calibration_lines(runs) -> list[str]:
 def human_share_lines(result: dict) -> list[str]:
     """Mean human share of the gap during interaction, fixed-high runs, per task."""
     L = ["| task | policy | mean share per model | mean across models |", "|---|---|---|---|"]
-    for task in TASKS:
+    for task in result_tasks(result):
         for policy in POLICIES:
             models = result["runs"].get(task, {}).get(policy)
             if not models:
@@ -82,13 +85,14 @@ def human_share_lines(result: dict) -> list[str]:
     return L
 
 
-def completeness(runs) -> list[str]:
-    """What the full design lacks: missing task/policy cells, or fewer than four models."""
+def completeness(runs, tasks=None) -> list[str]:
+    """What the full design lacks: missing task/policy cells, or fewer than four models, over
+    ``tasks`` (the task names the design has; default those of the runs)."""
     cells = {}
     for r in runs:
         cells.setdefault((r.task, r.policy), set()).add(r.model)
     gaps = []
-    for task in TASKS:
+    for task in sorted(tasks if tasks is not None else {r.task for r in runs}):
         for policy in POLICIES:
             n = len(cells.get((task, policy), ()))
             if n < N_MODELS:
@@ -100,7 +104,7 @@ def learned_provenance(runs) -> dict:
     """policy name -> the policy file (parsed) of the learned policies among ``runs``."""
     out = {}
     for r in runs:
-        text = r.log.run.get("policy_file")  # the run metadata decodes JSON values: a table here
+        text = r.meta.get("policy_file")  # the run metadata decodes JSON values: a table here
         if is_learned(r.policy) and r.policy not in out and text:
             out[r.policy] = text if isinstance(text, dict) else json.loads(text)
     return out
@@ -168,12 +172,12 @@ def render(result: dict, runs_dir: str, gaps: list[str], runs=()) -> str:
          f"{len(result['inputs'])} run logs; every number is in `reproduction_metrics.json`, which lists each "
          "input log with its sha256. Regenerate with the same command; do not edit by hand.", ""]
     if gaps:
-        L += ["**The experiment set is incomplete** (the design is 4 models x 3 tasks x 3 policies):", ""]
+        L += ["**The experiment set is incomplete** (the design is 4 models x each task x 3 policies):", ""]
         L += [f"- {g}" for g in gaps] + [""]
     L += ["## Rules", ""] + rules_text() + [""]
     if runs:
         L += ["## Parameters the runs used", ""] + calibration_lines(runs) + [""]
-    L += ["## The five effects x three tasks (adaptive policy)", "",
+    L += ["## The five effects x the tasks (adaptive policy)", "",
           "holds: the 95% CI of the paired high − low difference excludes zero in the study's direction; "
           "reversed: it excludes zero the other way; not shown: it includes zero.", ""] + effects_table(result) + [""]
     L += ["## How much the human imposes", "",
@@ -181,7 +185,7 @@ def render(result: dict, runs_dir: str, gaps: list[str], runs=()) -> str:
           "intent (`human_share`; 1: the arm ends where the human means it to), per model (its seeds "
           "averaged), then across models.", ""] + human_share_lines(result) + [""]
     L += ["## What came out", ""]
-    for task in TASKS:
+    for task in result_tasks(result):
         eff = result["regime_effects"].get(task, {}).get(ADAPTIVE)
         if eff is None:
             L.append(f"- **{task}**: no adaptive runs.")
@@ -197,7 +201,7 @@ def render(result: dict, runs_dir: str, gaps: list[str], runs=()) -> str:
             s += f"; the opposite of the signature (CI excludes zero): {', '.join(rev)}"
         L.append(s + ".")
     L.append("")
-    for task in TASKS:
+    for task in result_tasks(result):
         L += [f"## {task}", ""]
         eff = result["regime_effects"].get(task, {}).get(ADAPTIVE)
         if eff is not None:

@@ -6,10 +6,6 @@ import numpy as np
 
 from torobo_sim.regime import NAMES as REGIMES, is_high
 
-# Shipped tasks whose summaries use interaction periods only (they have free-generation
-# segments). A log records this as ``structured`` in its run metadata (any task file: whether
-# its schedule has free segments); the names decide only for logs without it.
-STRUCTURED_TASKS = ("task1", "task2")
 # Steps dropped after each meta-prior transition (the first steps under the new w).
 SETTLE_STEPS = 5
 
@@ -26,9 +22,9 @@ def run_regimes(run) -> np.ndarray:
 
 def run_samples(run) -> tuple[np.ndarray, np.ndarray]:
     """(high, keep) of a run: each step's regime (``run_regimes``) and whether it enters the
-    summaries (``summary_mask`` under the run's task and its ``structured`` flag)."""
+    summaries (``summary_mask`` under the run's ``structured`` flag, from its metadata)."""
     high = run_regimes(run)
-    return high, summary_mask(run.task, run.log.steps["phase"], high, structured=run.structured)
+    return high, summary_mask(run.log.steps["phase"], high, run.structured)
 
 
 def transition_steps(regime: np.ndarray) -> np.ndarray:
@@ -48,17 +44,15 @@ def after_transition(regime: np.ndarray, settle: int = SETTLE_STEPS) -> np.ndarr
     return mask
 
 
-def summary_mask(task: str, phase: np.ndarray, regime: np.ndarray, settle: int = SETTLE_STEPS,
-                 structured: bool | None = None) -> np.ndarray:
+def summary_mask(phase: np.ndarray, regime: np.ndarray, structured: bool, settle: int = SETTLE_STEPS) -> np.ndarray:
     """Steps that enter the summaries, given each step's regime (``regime.is_high``; w itself for
     two-valued policies gives the same transitions).
 
-    Structured tasks (Tasks 1 and 2, and any task whose schedule has free segments:
-    ``structured``, default by name): phase == 'interaction' and not within the first
-    ``settle`` steps after a meta-prior transition. Others (Task 3, continuous guidance):
-    every step."""
+    Structured tasks (a schedule with free segments, as the study's Tasks 1 and 2; a log
+    records it as ``structured``): phase == 'interaction' and not within the first ``settle``
+    steps after a meta-prior transition. Others (continuous guidance, as Task 3): every step."""
     n = len(regime)
-    if not (task in STRUCTURED_TASKS if structured is None else structured):
+    if not structured:
         return np.ones(n, dtype=bool)
     return (np.asarray(phase) == "interaction") & ~after_transition(regime, settle)
 

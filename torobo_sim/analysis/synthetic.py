@@ -7,24 +7,61 @@ latent states that cluster by regime, a moving robot) from one seed.
 
 from __future__ import annotations
 
+import zlib
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from torobo_sim.datasets import KINESTHETIC, PFSM
+from torobo_sim.logs.metadata import run_record
 from torobo_sim.logs.schema import LOG_SCHEMA
 from torobo_sim.logs.writer import RunLogWriter
 
-def _regulation(task: str) -> dict:
-    """The regulation parameters of the shipped task file (read as TOML: analysis imports no
-    simulator)."""
-    import tomllib
-
-    from torobo_sim import paths
-
-    return tomllib.loads((paths.TASKS_DIR / f"{task}.toml").read_text())["regulation"]
+# The study's published regulation sets (docs/method.md): w_L 0.01 for the structured tasks,
+# 0.001 for the less constrained one; a synthetic task takes the set of its kind.
+STUDY_REGULATION = {
+    True: {"w_high": 1.0, "w_low": 0.01, "thr_low": 0.0005, "thr_high": 0.040, "temp": 0.005, "w_initial": "high"},
+    False: {"w_high": 1.0, "w_low": 0.001, "thr_low": 0.005, "thr_high": 0.040, "temp": 0.001, "w_initial": "high"},
+}
 
 
-REGULATION = {t: _regulation(t) for t in ("task1", "task2", "task3")}
+@dataclass(frozen=True)
+class SyntheticTask:
+    """What a synthetic log says of its task: its ``name`` (a label), whether it is
+    ``structured`` (blocks of [100 free, 200 interaction] steps; else every step is
+    interaction) and its ``regulation`` (default the study's set for its kind)."""
+
+    name: str
+    structured: bool = True
+    regulation: dict | None = None
+
+    @property
+    def model_data(self) -> str:
+        """The data its models are trained on: PFSM data for a structured task, the
+        kinesthetic recordings for the less constrained one (as the study's)."""
+        return PFSM if self.structured else KINESTHETIC
+
+    @property
+    def values(self) -> dict:
+        return dict(STUDY_REGULATION[self.structured] if self.regulation is None else self.regulation)
+
+
+def as_task(task) -> SyntheticTask:
+    """A ``SyntheticTask`` of a label (structured), a ``SyntheticTask`` or a loaded task file
+    (anything with ``name``, ``structured`` and a ``regulation`` with ``as_dict``)."""
+    if isinstance(task, SyntheticTask):
+        return task
+    if isinstance(task, str):
+        return SyntheticTask(task)
+    return SyntheticTask(task.name, task.structured, task.regulation.as_dict())
+
+
+def default_tasks() -> tuple[SyntheticTask, ...]:
+    """Two structured tasks and a less constrained one, as in the study."""
+    return (SyntheticTask("structured_a"), SyntheticTask("structured_b"), SyntheticTask("unstructured", False))
+
+
 STEP_HZ = 10.0
 POLICY_CODES = {"adaptive": 0, "fixed-high": 1, "fixed-low": 2}
 SCALARS = ("recon_error", "recon_error_avg", "kl_l1", "kl_l2", "pred_error", "excess_torque",
@@ -45,25 +82,30 @@ GEOMETRY = [
 ]
 
 
-def schedule(task: str, steps: int) -> np.ndarray:
-    """Phase of each step: Tasks 1-2 repeat [100 free, 200 interaction]; Task 3 all interaction."""
+def schedule(task, steps: int) -> np.ndarray:
+    """Phase of each step: a structured task repeats [100 free, 200 interaction]; else all interaction."""
     t = np.arange(steps)
-    if task in ("task1", "task2"):
+    if as_task(task).structured:
         return np.where(t % 300 < 100, "free", "interaction")
     return np.full(steps, "interaction")
 
 
-def run_metadata(task: str, model: str, policy: str, seed: int, regulation: dict | None = None) -> dict:
-    reg = dict(REGULATION[task] if regulation is None else regulation)
-    return {"task": task, "model": model, "model_sha256": "0" * 64, "policy": policy, "seed": seed,
-            "regulation": reg, "task_file": f"# synthetic {task}\n", "config": {"synthetic": True},
-            "version": "synthetic", "log_schema": LOG_SCHEMA}
+def run_metadata(task, model: str, policy: str, seed: int, regulation: dict | None = None) -> dict:
+    """The ``run`` record of a synthetic log (``logs.metadata.run_record``)."""
+    task = as_task(task)
+    reg = task.values if regulation is None else dict(regulation)
+    return run_record(
+        run_key="synthetic", mode="run", task=task.name, task_file=f"# synthetic {task.name}\n",
+        task_file_name=f"{task.name}.toml", task_sha256="0" * 64, structured=task.structured, model=model,
+        model_sha256="0" * 64, model_data=task.model_data, policy=policy, seed=seed, seeds={"run": seed}, steps=0,
+        regulation=reg, inference={}, human={}, controller={}, sensor={}, overrides={}, version="synthetic",
+        log_schema=LOG_SCHEMA, network_hz=STEP_HZ, physics_hz=500.0, observed_joints=[])
 
 
-def write_log(path, task: str, model: str, policy: str, columns: dict, *, seed: int = 0,
+def write_log(path, task, model: str, policy: str, columns: dict, *, seed: int = 0,
               regulation: dict | None = None, states: dict | None = None, transforms: dict | None = None,
               geometry: list | None = None, force: bool = False, drop_fields=()) -> Path:
-    """Write a log whose step columns are exactly ``columns`` (``w`` and ``phase`` needed;
+    """Write a log of ``task`` (a label, a ``SyntheticTask`` or a task file, ``as_task``) whose step columns are exactly ``columns`` (``w`` and ``phase`` needed;
     missing metrics default to 0, vectors to zeros). ``states``: d_l1 (T, 60), d_l2 (T, 30).
     ``transforms``: names, pos (T, n, 3), quat (T, n, 4). ``drop_fields``: fields left unset."""
     Path(path).parent.mkdir(parents=True, exist_ok=True)
@@ -96,7 +138,7 @@ def write_log(path, task: str, model: str, policy: str, columns: dict, *, seed: 
     return writer.close()
 
 
-def regime_sequence(task: str, policy: str, phase: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+def regime_sequence(task, policy: str, phase: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """True = high-w. Adaptive: high in free phases; in interaction, alternating high/low
     segments of 15-60 steps. Fixed policies: constant."""
     n = len(phase)
@@ -115,14 +157,15 @@ def regime_sequence(task: str, policy: str, phase: np.ndarray, rng: np.random.Ge
     return high
 
 
-def simulate(task: str, policy: str, seed: int, steps: int = 3000, model_index: int = 0,
+def simulate(task, policy: str, seed: int, steps: int = 3000, model_index: int = 0,
              effect: float = 1.0, robot: bool = False) -> dict:
     """A plausible synthetic run: {'columns', 'states', 'transforms', 'geometry'}.
 
     Low w gives (times ``effect``) lower reconstruction and prediction error, higher KL
     and, in interaction, lower excess torque; each model has its own offset."""
-    rng = np.random.default_rng([seed, model_index, int(task[-1]), POLICY_CODES[policy]])
-    reg = REGULATION[task]
+    task = as_task(task)
+    rng = np.random.default_rng([seed, model_index, _task_code(task.name), POLICY_CODES[policy]])
+    reg = task.values
     phase = schedule(task, steps)
     high = regime_sequence(task, policy, phase, rng)
     w = np.where(high, reg["w_high"], reg["w_low"])
@@ -178,24 +221,31 @@ def robot_transforms(steps: int) -> dict:
     return {"names": names, "pos": pos, "quat": quat}
 
 
-def write_simulated(path, task: str, model: str, policy: str, seed: int = 0, steps: int = 3000,
+def _task_code(name: str) -> int:
+    """A task's number in the generator's seed: its name's last digit, or a checksum of it."""
+    return int(name[-1]) if name[-1:].isdigit() else zlib.crc32(name.encode()) % 1000 + 10
+
+
+def write_simulated(path, task, model: str, policy: str, seed: int = 0, steps: int = 3000,
                     model_index: int = 0, effect: float = 1.0, robot: bool = False, force: bool = False) -> Path:
     sim = simulate(task, policy, seed, steps, model_index, effect, robot)
     return write_log(path, task, model, policy, sim["columns"], seed=seed, states=sim["states"],
                      transforms=sim["transforms"], geometry=sim["geometry"], force=force)
 
 
-def write_experiment(folder, models: int = 4, tasks=("task1", "task2", "task3"),
+def write_experiment(folder, models: int = 4, tasks=None,
                      policies=("adaptive", "fixed-high", "fixed-low"), steps: int = 3000, seed: int = 0,
                      effect: float = 1.0, robot: bool = False) -> list[Path]:
-    """A full synthetic experiment set: one log per model x task x policy in ``folder``."""
+    """A full synthetic experiment set: one log per model x task x policy in ``folder``
+    (``tasks``: labels, ``SyntheticTask`` s or task files; default ``default_tasks()``)."""
+    tasks = [as_task(t) for t in (default_tasks() if tasks is None else tasks)]
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     out = []
     for mi in range(models):
         for task in tasks:
             for policy in policies:
-                model = f"pfsm_seed{mi}" if task != "task3" else f"kin_seed{mi}"
-                out.append(write_simulated(folder / f"{task}_{model}_{policy}.mcap", task, model, policy,
+                model = f"pfsm_seed{mi}" if task.structured else f"kin_seed{mi}"
+                out.append(write_simulated(folder / f"{task.name}_{model}_{policy}.mcap", task, model, policy,
                                            seed=seed, steps=steps, model_index=mi, effect=effect, robot=robot))
     return out

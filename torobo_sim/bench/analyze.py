@@ -12,17 +12,16 @@ from pathlib import Path
 
 from torobo_sim import paths
 
-SYNTHETIC = {"models": 4, "tasks": ("task1", "task2", "task3"), "policies": ("adaptive", "fixed-high", "fixed-low"),
-             "steps": 3000, "seed": 0}
+SYNTHETIC = {"models": 4, "policies": ("adaptive", "fixed-high", "fixed-low"), "steps": 3000, "seed": 0}
 
 
 def _source(tmp: Path, quick: bool):
     runs_dir = paths.ROOT / "runs" / "full"
     if runs_dir.is_dir() and any(runs_dir.rglob("*.mcap")):
         return [runs_dir], f"{runs_dir} ({sum(1 for _ in runs_dir.rglob('*.mcap'))} logs)"
-    from torobo_sim.analysis.synthetic import write_experiment
+    from torobo_sim.analysis.synthetic import default_tasks, write_experiment
 
-    spec = dict(SYNTHETIC, steps=1000 if quick else SYNTHETIC["steps"])
+    spec = dict(SYNTHETIC, steps=1000 if quick else SYNTHETIC["steps"], tasks=default_tasks())
     t = time.perf_counter()
     write_experiment(tmp / "runs", models=spec["models"], tasks=spec["tasks"], policies=spec["policies"],
                      steps=spec["steps"], seed=spec["seed"], robot=True)

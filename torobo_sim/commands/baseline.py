@@ -20,10 +20,10 @@ def configure(p):
 def run(args):
     import time
 
-    from torobo_sim.analysis.regression import RUN_SPEC
     from torobo_sim.fileio import check_output_path, write_json
-    from torobo_sim.runner.baseline import make_baseline, model_path
+    from torobo_sim.runner.baseline import make_baseline, model_path, regression_spec
 
+    RUN_SPEC = regression_spec()
     out = check_output_path(args.out, args.force)
     model = model_path(RUN_SPEC, args.model)
     t0 = time.perf_counter()

@@ -22,6 +22,7 @@ def run(args):
 
     from torobo_sim.analysis import pipeline, reproduction
     from torobo_sim.analysis.output import check_out_dir, prepare_out_dir
+    from torobo_sim.env.task import task_names
     from torobo_sim.fileio import write_json, write_text
     from torobo_sim.errors import UserError
 
@@ -29,7 +30,7 @@ def run(args):
     check_out_dir(Path(args.out), names, args.force)  # before the work; the folder is made after it
     t0 = time.perf_counter()
     runs = pipeline.read_logs([args.runs_dir])
-    gaps = reproduction.completeness(runs)
+    gaps = reproduction.completeness(runs, tasks=task_names())  # the design: every task file
     if gaps and not args.allow_incomplete:
         raise UserError(f"{args.runs_dir}: incomplete experiment set ({'; '.join(gaps[:3])}"
                         f"{'; ...' if len(gaps) > 3 else ''}); use --allow-incomplete to report it anyway")

@@ -11,7 +11,7 @@ alike):
 
     [task]        name (letters, digits, '_', '-', '.'; names the run's logs and the
                   Gymnasium ids), description, data (the training data of the models it
-                  takes: pfsm or task3); optional: calibration_steps (the preliminary runs'
+                  takes: a name of ``torobo_sim.datasets``); optional: calibration_steps (the preliminary runs'
                   length; default the whole schedule), default (true: the task that ``demo``
                   and the benchmarks run; the first such file by name)
     [regulation]  w_high, w_low, thr_low, thr_high, temp, w_initial; optional: min_dwell,
@@ -43,6 +43,7 @@ from pathlib import Path
 
 from torobo_sim import paths
 from torobo_sim.checks import Field, check_section
+from torobo_sim.datasets import DATA_KINDS, KINESTHETIC
 from torobo_sim.errors import UserError
 from torobo_sim.human.plans import LESS_CONSTRAINED
 from torobo_sim.motion.primitives import NAMES
@@ -50,7 +51,6 @@ from torobo_sim.params import (OPTIONAL_SECTIONS, SECTIONS, ControllerParams, Hu
                                RegulationParams, SensorParams, scale_er_valued)
 
 PHASES = ("free", "interaction")
-DATA_KINDS = ("pfsm", "task3")  # the training data sets (``torobo_sim.pvrnn.train``), as checkpoints name them
 TASK_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
 # A schedule longer than this (network steps; 10 h at 10 Hz) is refused before it is expanded.
 MAX_TASK_STEPS = 360_000
@@ -337,7 +337,7 @@ def _check_segment(file, where, seg, repeat):
     return phase, steps, prim
 
 
-def make_task(name: str, phases, primitives, human: HumanParams, description: str = "", data: str = "task3",
+def make_task(name: str, phases, primitives, human: HumanParams, description: str = "", data: str = KINESTHETIC,
               controller: ControllerParams | None = None) -> Task:
     """A schedule built in code, without a network (no regulation or inference): the
     kinesthetic recorder's and the simulation benchmark's."""

@@ -1,12 +1,13 @@
 """The ``run`` metadata record of a log: its schema, its one writer and its one reader.
 
-Every driver's log (``run``, lockstep episodes, sweep workers, ``interact``) builds the record
-with ``run_metadata``, and every reader takes it through ``RunMetadata.from_record``, which
+Every writer of a log (``runner.episode`` for every driver: ``run``, lockstep episodes, sweep
+workers, ``interact``; and the synthetic logs of ``analysis.synthetic``) builds the record with
+``run_record``, and every reader takes it through ``RunMetadata.from_record``, which
 refuses a record that lacks a field instead of guessing. ``RUN_FIELDS`` is the schema: each
 field and what it holds. Values that are not text are stored as JSON
 (``logs.writer``), and the record carries its own checksum (``schema.metadata_checksum``).
 
-No torch, no mujoco: the task, policy and simulation are read through their attributes.
+No torch, no mujoco.
 """
 
 from __future__ import annotations
@@ -73,38 +74,17 @@ def run_key(task_sha256: str, model_sha256: str, policy: str, seed: int, steps: 
     return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()
 
 
-def run_metadata(task, model_path, model_sha256: str, model_data, spec, policy: str, seed: int, seeds: dict,
-                 steps: int, overrides: dict, sim, mode: str = "run", version: str = __version__) -> dict:
-    """The ``run`` record of a run (``RUN_FIELDS``): ``task`` a ``Task``, ``spec`` the policy's
-    ``PolicySpec``, ``sim`` the ``Simulation`` (rates and joints). An interactive session then
-    describes its person in ``human`` (``runner.interact``)."""
-    from torobo_sim.logs.schema import LOG_SCHEMA
-
-    if mode not in MODES:
-        raise ValueError(f"mode {mode!r}: expected one of {MODES}")
-    sections = task.sections()
-    record = {
-        "run_key": run_key(task.sha256, model_sha256, policy, seed, steps, overrides, version), "mode": mode,
-        "task": task.name, "task_file": task.text, "task_file_name": task.file_name, "task_sha256": task.sha256,
-        "structured": task.structured,
-        "model": _stem(model_path), "model_sha256": model_sha256, "model_data": model_data,
-        "policy": spec.name, "seed": int(seed), "seeds": seeds, "steps": int(steps),
-        "regulation": sections["regulation"], "inference": sections["inference"],
-        "human": sections["human"],
-        "controller": sections["controller"], "sensor": sections["sensor"],
-        "overrides": overrides, "version": version, "log_schema": LOG_SCHEMA,
-        "network_hz": sim.network_hz, "physics_hz": sim.physics_hz, "observed_joints": list(sim.observed_joints),
-    }
-    if spec.file_sha256:
-        record.update(policy_file=spec.file_text, policy_sha256=spec.file_sha256)
-    assert set(record) == set(RUN_FIELDS) | (set(OPTIONAL_RUN_FIELDS) & set(record))
-    return record
-
-
-def _stem(path) -> str:
-    from pathlib import Path
-
-    return Path(path).stem
+def run_record(**fields) -> dict:
+    """The ``run`` record: exactly the fields of ``RUN_FIELDS`` (and of ``OPTIONAL_RUN_FIELDS``
+    that apply), in the schema's order. Every writer builds its record here; a missing or
+    unknown field is a ValueError (a writer's bug, not a user's)."""
+    missing = [k for k in RUN_FIELDS if k not in fields]
+    unknown = [k for k in fields if k not in RUN_FIELDS and k not in OPTIONAL_RUN_FIELDS]
+    if missing or unknown:
+        raise ValueError(f"run metadata: missing {missing}, unknown {unknown} (logs.metadata.RUN_FIELDS)")
+    if fields["mode"] not in MODES:
+        raise ValueError(f"run metadata: mode {fields['mode']!r}: expected one of {MODES}")
+    return {k: fields[k] for k in (*RUN_FIELDS, *OPTIONAL_RUN_FIELDS) if k in fields}
 
 
 @dataclass(frozen=True)

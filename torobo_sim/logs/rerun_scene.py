@@ -47,7 +47,7 @@ def regime_colours(w: np.ndarray, w_high: float, w_low: float) -> np.ndarray:
 
 
 def joint_labels(meta: dict, n: int) -> list[str]:
-    return list(meta.get("observed_joints") or [f"x{i}" for i in range(n)])
+    return list(meta["observed_joints"] or [f"x{i}" for i in range(n)])  # a synthetic log names none
 
 
 def log_static(rec: rr.RecordingStream, meta: dict, geoms: list[dict], body_names, joints,
@@ -56,7 +56,7 @@ def log_static(rec: rr.RecordingStream, meta: dict, geoms: list[dict], body_name
     frame, the styles of the arrows, of the metric lines ``series`` and of the joint lines.
     Returns the number of geom groups logged."""
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-    rec.log("run", rr.TextDocument("\n".join(f"{k}: {meta.get(k)}" for k in
+    rec.log("run", rr.TextDocument("\n".join(f"{k}: {meta[k]}" for k in
                                              ("task", "model", "policy", "seed", "regulation", "version"))), static=True)
     n_geoms = 0
     if body_names is not None:

@@ -13,6 +13,7 @@ import rerun as rr
 from torobo_sim import regime
 from torobo_sim.errors import UserError
 from torobo_sim.fileio import atomic_write, check_output_path, refuse_same
+from torobo_sim.logs.metadata import RunMetadata
 from torobo_sim.logs.reader import logged_geoms, read_run, read_transforms
 from torobo_sim.logs.rerun_scene import (APP_ID, SERIES, blueprint, joint_labels, log_poses, log_static, log_steps,
                                          regime_colours)
@@ -25,9 +26,9 @@ def log_run(rec: rr.RecordingStream, path) -> dict:
     steps = np.asarray(s["step"], dtype=np.int64)
     n = len(steps)
     times = np.asarray(s["time"], dtype=float) if "time" in s else steps / 10.0
-    meta = log.run
+    meta = RunMetadata.from_record(path, log.run).fields
     try:
-        w_high, w_low = regime.bounds(meta.get("regulation"))
+        w_high, w_low = regime.bounds(meta["regulation"])
     except ValueError as e:
         raise UserError(f"{path}: run metadata: {e}") from None
     colours = regime_colours(np.asarray(s["w"], float), w_high, w_low)

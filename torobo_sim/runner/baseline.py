@@ -1,4 +1,4 @@
-"""The excess-torque regression run (analysis/regression.py's RUN_SPEC): run it, measure its
+"""The excess-torque regression run (``regression_spec``): run it, measure its
 log, and build the baseline with the two planted changes (human stiffness x2, controller
 gains x0.5) that its tolerances must catch."""
 
@@ -9,6 +9,16 @@ from pathlib import Path
 
 from torobo_sim import paths
 from torobo_sim.errors import UserError
+
+
+def regression_spec() -> dict:
+    """The regression run: ``analysis.regression.RUN`` on the default task with its
+    data's first shipped model (``models/<data>_seed0.pt``)."""
+    from torobo_sim.analysis.regression import RUN
+    from torobo_sim.env.task import default_task
+
+    task = default_task()
+    return {"task": task.name, "model": f"{task.data}_seed0.pt", **RUN}
 
 
 def model_path(spec: dict, model: str | None = None) -> Path:

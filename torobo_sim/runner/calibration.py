@@ -60,7 +60,6 @@ STAGE_CANDIDATES = {0: CANDIDATES, 1: CANDIDATES, 2: CANDIDATES[:1], 3: CANDIDAT
 P_UP = 0.9
 DWELL_MIN, BOUNCE_MAX = samples.DWELL_MIN, samples.BOUNCE_MAX
 MIN_SWITCHES = 2
-DEFAULT_STEPS = {"task1": 1200, "task2": 1200}  # 4 blocks (every primitive once); task3: whole
 
 
 @dataclass
@@ -144,30 +143,29 @@ class Calibration:
 
     def __init__(self, task: str, models: list[Path], seeds=CAL_SEEDS, steps: int | None = None,
                  work: Path | None = None, jobs: int | None = None, progress: bool = True):
-        from torobo_sim.env.protocol import load_protocol
-        from torobo_sim.runner.closed_loop import resolve_task
+        from torobo_sim.env.task import load_task, resolve_task
 
         self.task_file = resolve_task(task)
-        self.protocol = load_protocol(self.task_file)
+        self.protocol = load_task(self.task_file)
         bad = sorted(set(int(s) for s in seeds) & set(EVAL_SEEDS))
         if bad:
             raise UserError(f"calibration seed {bad[0]} is an evaluation seed ({', '.join(map(str, EVAL_SEEDS))})")
         if not models:
             raise UserError("no models to calibrate on")
         self.models, self.seeds = [Path(m) for m in models], [int(s) for s in seeds]
-        self.steps = int(steps or DEFAULT_STEPS.get(self.protocol.name, self.protocol.total_steps))
+        self.steps = int(steps or self.protocol.preliminary_steps)  # the task file's calibration_steps
         self.work = Path(work or Path("runs") / "calibrate" / self.protocol.name)
         self.work.mkdir(parents=True, exist_ok=True)
         self.jobs, self.progress = jobs, progress
         if "interaction" not in self.protocol.phases[:self.steps]:
             raise UserError(f"steps {self.steps}: the preliminary runs would hold no interaction step")
         self.has_free = "free" in self.protocol.phases[:self.steps]
-        self.window = int(self.protocol.inference["window"])
+        self.window = self.protocol.inference.window
         # what a preliminary run depends on besides its overrides: the task's content but the
         # regulation (the adaptive runs set every calibrated value by override) and provenance
         p = self.protocol
-        self.run_basis = json.dumps([p.name, p.data, p.inference, p.human, p.phases, p.primitives,
-                                     p.regulation["w_high"], p.regulation["w_low"], p.regulation["w_initial"],
+        self.run_basis = json.dumps([p.name, p.data, p.inference.as_dict(), p.human.as_dict(), p.phases, p.primitives,
+                                     p.regulation.w_high, p.regulation.w_low, p.regulation.w_initial,
                                      __version__], sort_keys=True)
 
     def run(self, policy: str, overrides: dict) -> list:
@@ -229,7 +227,7 @@ class Calibration:
                     continue
                 params = {**cand, "er_signal": signal, "min_dwell": min_dwell}
                 logs = self.run("adaptive", {f"regulation.{k}": v for k, v in params.items()})
-                ok, stats = accept([rule_inputs(log) for log in logs], reg["w_high"], reg["w_low"])
+                ok, stats = accept([rule_inputs(log) for log in logs], reg.w_high, reg.w_low)
                 entry.update(passes=ok, runs=stats)
                 if ok:
                     return {"accepted": True, "regulation": params, "tried": tried, "samples": (high, low)}
@@ -242,6 +240,90 @@ class Calibration:
                 "task": self.protocol.name,
                 "seeds": self.seeds, "models": [m.stem for m in self.models], "steps": self.steps,
                 "accepted": result["accepted"], "details": f"analysis/calibration/{self.protocol.name}_{part}.json"}
+
+
+# ----------------------------------------------------------------------- the whole calibration
+
+
+def calibrate(task, part: str = "regulation", also=(), models: str | None = None, seeds=CAL_SEEDS,
+              steps: int | None = None, work=None, jobs: int | None = None, out=None, write_task: bool = False,
+              force: bool = False, say=print) -> int:
+    """``torobo-sim calibrate``: the preliminary runs of ``part`` (human or regulation) of the
+    task ``task`` (and, for the human, the task files ``also`` that take the same values) on
+    one local Ray, the rule applied, its result written to ``out`` (default
+    ``runs/calibrate/<task>/result``), and the task files rewritten only with ``write_task``.
+    ``models``: a checkpoint glob (default the task's data's shipped models). ``say`` reports
+    each line. Returns the exit code: 0 when a set was accepted, 1 when none was."""
+    from torobo_sim.env.task import load_task, resolve_task
+    from torobo_sim.runner.experiment import find_models
+    from torobo_sim.runner.sweep import ray_session
+
+    if part not in ("human", "regulation"):
+        raise UserError(f"part {part!r}: expected human or regulation")
+    task_file = resolve_task(task)
+    protocol = load_task(task_file)
+    found = find_models(protocol, models)
+    if steps is not None and steps <= 0:
+        raise UserError(f"steps {steps}: must be positive")
+    also = [resolve_task(t) for t in also]
+    result_dir = prepare_result_dir(out, protocol.name, part, [task_file] + also, force)
+    c = Calibration(task_file, found, seeds=seeds, steps=steps, work=work, jobs=jobs)
+    with ray_session(num_cpus=jobs):  # one local Ray for every stage's runs
+        if part == "human":
+            return _calibrate_human(c, protocol, [task_file] + also, result_dir, write_task, force, say)
+        return _calibrate_regulation(c, protocol, task_file, result_dir, write_task, force, say)
+
+
+def _calibrate_human(c, protocol, task_files, result_dir, write_task, force, say) -> int:
+    from torobo_sim.env.task import load_task
+
+    result = c.calibrate_human()
+    details = write_details(f"{protocol.name}_human", result, result_dir)
+    for row in result["tried"]:
+        say(f"K_I = {row['integral_gain']:>7g}: mean share {row['share_mean']:.3f} "
+            f"(per run {', '.join(f'{x:.3f}' for x in row['share_per_run'])}), "
+            f"max force {max(row['max_force_per_run']):.1f} N")
+    if not result["accepted"]:
+        say(f"no effort gain in the grid reaches a mean share of {SHARE_TARGET}; task files unchanged "
+            f"(details: {details})")
+        return 1
+    prov = c.provenance("human", result)
+    prov["share_mean"] = result["tried"][-1]["share_mean"]
+    prov["details"] = details.name  # in the result folder
+    sections = {}
+    for f in task_files:
+        human = load_task(f).human.as_dict()
+        human.update(result["human"])
+        sections[f] = {"human": human, "calibration.human": prov}
+    return write_result(sections, result_dir, write_task, force, say)
+
+
+def _calibrate_regulation(c, protocol, task_file, result_dir, write_task, force, say) -> int:
+    result = c.calibrate_regulation()
+    high, low = result.pop("samples")
+    details = write_details(f"{protocol.name}_regulation", result, result_dir)
+    figure = er_figure(protocol.name, high, low, result["regulation"], result_dir)
+    for row in result["tried"]:
+        runs = row.get("runs", [])
+        dwell = ", ".join(f"{r['median_dwell_high']}/{r['median_dwell_low']}/"
+                          f"{r['bounce_fraction'] if r['bounce_fraction'] is None else round(r['bounce_fraction'], 2)}"
+                          for r in runs)
+        say(f"stage {row['stage']} ({row['er_signal']}, min_dwell {row['min_dwell']}) q=({row['q_high']}, {row['q_low']}) "
+            f"{row['set']}: {'accepted' if row.get('passes') else 'rejected'}  [dwell hi/lo/bounce per run: {dwell}]")
+    if not result["accepted"]:
+        say(f"no parameter set meets the criteria; {task_file} unchanged (details: {details}, figure: {figure})")
+        return 1
+    reg = {**protocol.regulation.as_dict(), **result["regulation"]}
+    prov = c.provenance("regulation", result)
+    prov["figure"], prov["details"] = figure.name, details.name  # in the result folder
+    accepted = [r for r in result["tried"] if r.get("passes")][0]
+    prov.update(stage=accepted["stage"], q_high=accepted["q_high"], q_low=accepted["q_low"],
+                median_dwell_high=[r["median_dwell_high"] for r in accepted["runs"]],
+                median_dwell_low=[r["median_dwell_low"] for r in accepted["runs"]],
+                bounce_fraction=[round(r["bounce_fraction"], 4) for r in accepted["runs"]])
+    say(f"[regulation] {result['regulation']} (figure {figure})")
+    return write_result({task_file: {"regulation": reg, "calibration.regulation": prov}}, result_dir, write_task,
+                        force, say)
 
 
 # ----------------------------------------------------------------------- task-file writing
@@ -274,15 +356,10 @@ def set_tables(text: str, sections: dict) -> str:
 def write_task_file(path: Path, sections: dict) -> None:
     """Set the given tables (header -> values) in the task file, atomically, then check that
     it still loads."""
-    from torobo_sim.env.protocol import load_protocol
+    from torobo_sim.env.task import Task
 
     text = set_tables(path.read_text(), sections)
-    tmp = path.with_name(path.name + ".check.toml")
-    tmp.write_text(text)
-    try:
-        load_protocol(tmp)
-    finally:
-        tmp.unlink(missing_ok=True)
+    Task.from_text(text, str(path))  # the new text must still load (checked in memory, nothing written)
     write_text(path, text)
 
 
@@ -308,7 +385,7 @@ def prepare_result_dir(out, task: str, part: str, task_files, force: bool) -> Pa
     return out
 
 
-def write_result(sections: dict, out: Path, write_task: bool, force: bool) -> int:
+def write_result(sections: dict, out: Path, write_task: bool, force: bool, say=print) -> int:
     """Each task file's new text (``sections``: task file -> tables) as a copy in ``out``;
     with ``write_task`` also into the task file itself, which needs ``force`` where its text
     would change (one-line UserError otherwise, the copies kept). Returns 0."""
@@ -322,9 +399,9 @@ def write_result(sections: dict, out: Path, write_task: bool, force: bool) -> in
             copy.unlink(missing_ok=True)
             raise
         texts[f] = copy.read_text()
-        print(f"calibrated copy of {f} -> {copy}")
+        say(f"calibrated copy of {f} -> {copy}")
     if not write_task:
-        print("task files unchanged (--write-task writes the values into them)")
+        say("task files unchanged (--write-task writes the values into them)")
         return 0
     differ = [f for f, text in texts.items() if Path(f).read_text() != text]
     if differ and not force:
@@ -333,7 +410,7 @@ def write_result(sections: dict, out: Path, write_task: bool, force: bool) -> in
     for f, text in texts.items():
         if f in differ:
             write_text(f, text)
-            print(f"written to {f}")
+            say(f"written to {f}")
     return 0
 
 

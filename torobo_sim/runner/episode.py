@@ -29,10 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
-from torobo_sim import paths
+from torobo_sim import __version__, paths
 from torobo_sim.errors import UserError
 from torobo_sim.fileio import check_output_path, sha256_file
-from torobo_sim.logs.metadata import run_metadata
+from torobo_sim.logs.metadata import run_key, run_record
 from torobo_sim.policies import policy_file, resolve_policy
 from torobo_sim import regime as regimes
 from torobo_sim.robot.joints import denormalise, normalise
@@ -353,6 +353,25 @@ def build_episode(task, model_path, policy: str = "adaptive", seed: int = 0, ste
     er = ErrorRegression(model, task.inference, seed=seeds["inference"])
     regulator = (MetaPriorRegulator(task.regulation, policy=spec.rule, seed=seeds["regulator"],
                                     window=task.inference.window) if regulated else None)
-    metadata = run_metadata(task, model_path, sha256_file(model_path), meta.get("data"), spec, policy, seed, seeds,
-                            total, overrides, sim, mode=mode)
+    metadata = _metadata(task, model_path, sha256_file(model_path), meta.get("data"), spec, policy, seed, seeds,
+                         total, overrides, sim, mode)
     return Episode(task, total, seeds, sim, er, regulator, metadata, out_path, force)
+
+
+def _metadata(task, model_path, model_sha256: str, model_data, spec, policy: str, seed: int, seeds: dict,
+              steps: int, overrides: dict, sim, mode: str) -> dict:
+    """The run's ``run`` record (``logs.metadata.RUN_FIELDS``). Files are named by content
+    hash and base name, never by an absolute path, so that logs made in two checkouts compare
+    equal. An interactive session then describes its person in ``human`` (``runner.interact``)."""
+    from torobo_sim.logs.schema import LOG_SCHEMA
+
+    sections = task.sections()
+    extra = {"policy_file": spec.file_text, "policy_sha256": spec.file_sha256} if spec.file_sha256 else {}
+    return run_record(
+        run_key=run_key(task.sha256, model_sha256, policy, seed, steps, overrides), mode=mode,
+        task=task.name, task_file=task.text, task_file_name=task.file_name, task_sha256=task.sha256,
+        structured=task.structured, model=Path(model_path).stem, model_sha256=model_sha256, model_data=model_data,
+        policy=spec.name, seed=int(seed), seeds=seeds, steps=int(steps), overrides=overrides,
+        **{name: sections[name] for name in ("regulation", "inference", "human", "controller", "sensor")},
+        version=__version__, log_schema=LOG_SCHEMA, network_hz=sim.network_hz, physics_hz=sim.physics_hz,
+        observed_joints=list(sim.observed_joints), **extra)

@@ -34,14 +34,16 @@ def check_steps(steps: int) -> int:
 def record(seed: int, steps: int, human: dict | None = None):
     """Run the recording; returns (the dict of arrays, meta)."""
     from torobo_sim import __version__
-    from torobo_sim.env.protocol import LESS_CONSTRAINED, make_protocol
     from torobo_sim.env.sim import Simulation
+    from torobo_sim.env.task import make_task
+    from torobo_sim.human.plans import LESS_CONSTRAINED
+    from torobo_sim.params import HumanParams
     from torobo_sim.robot.joints import OBSERVED_JOINTS, normalise
 
     check_steps(steps)
     hp = dict(DEFAULT_HUMAN, **(human or {}), seed=int(seed))
-    protocol = make_protocol("kinesthetic", ["interaction"] * steps, [LESS_CONSTRAINED] * steps, hp,
-                             description="kinesthetic teaching, less-constrained human")
+    protocol = make_task("kinesthetic", ["interaction"] * steps, [LESS_CONSTRAINED] * steps,
+                         HumanParams.check(hp, "record-kinesthetic: "), description="kinesthetic teaching, less-constrained human")
     sim = Simulation(protocol, human_seed=seed, kinesthetic=True)
     obs = sim.reset()
     q = np.zeros((steps, 4))

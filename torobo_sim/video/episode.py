@@ -47,16 +47,16 @@ def load_episode(path) -> Episode:
     """Read a run log (UserError for a missing, foreign or damaged one, or one with neither
     joint angles nor link poses)."""
     from torobo_sim import regime
+    from torobo_sim.logs.metadata import RunMetadata
     from torobo_sim.logs.reader import read_joint_states, read_run, read_transforms
 
     path = Path(path)
     if not path.is_file():
         raise UserError(f"{path}: no such log file")
     log = read_run(path, states=False)
-    s, meta = log.steps, log.run
-    reg = meta.get("regulation") or {}
+    s, meta = log.steps, RunMetadata.from_record(path, log.run)
     try:
-        w_high, w_low = regime.bounds(reg)
+        w_high, w_low = regime.bounds(meta.regulation)
     except ValueError:
         raise UserError(f"{path}: the run metadata has no usable [regulation] (w_high, w_low, ...)") from None
     joints = links = None
@@ -84,10 +84,9 @@ def load_episode(path) -> Episode:
                            # the E_r the regulator compared with its thresholds (logs before schema 2: the window mean)
                            "regulator_input": np.asarray(s.get("regulator_input", s["recon_error_avg"]), float)},
                    hand_pos=_pairs(s, "hand_pos", n), force_vec=_pairs(s, "human_force_vec", n),
-                   regime=regime.names(w, w_high, w_low), regulation=reg,
-                   network_hz=float(meta.get("network_hz", 10.0)), joints=joints, links=links,
-                   title=f"{meta.get('task', '?')}  {meta.get('model', '?')}  {meta.get('policy', '?')}"
-                         + ("  (interactive)" if meta.get("mode") == "interact" else ""))
+                   regime=regime.names(w, w_high, w_low), regulation=meta.regulation,
+                   network_hz=float(meta["network_hz"]), joints=joints, links=links,
+                   title=f"{meta.task}  {meta.model}  {meta.policy}" + ("  (interactive)" if meta.mode == "interact" else ""))
 
 
 def _pairs(s: dict, name: str, n: int) -> np.ndarray:
