@@ -1,7 +1,7 @@
 """A sweep's spec (a TOML file; docs/sweeps.md), checked whole before any run starts, and its
 plan: one ``RunPlan`` per run, with the run's key and whether a finished log already holds it.
 
-    tasks = ["task1"]                  # task names or task-file paths
+    tasks = ["mytask"]                 # task names (files of tasks/) or task-file paths
     models = "models/pfsm_seed*.pt"    # a glob, or a list of paths/globs
     policies = ["adaptive"]
     seeds = [0, 1]
