@@ -1,14 +1,18 @@
-"""``analyze``: logs in, metrics.json + report.md + figures out (reads MCAP logs only)."""
+"""``analyze``: logs in, metrics.json + report.md + figures out (reads MCAP logs only).
+
+``run_pipeline`` is the skeleton that ``analyze`` and ``analysis.reproduction.reproduce``
+share: check the output folder, read the logs, compute, draw the figures, write."""
 
 from __future__ import annotations
 
+import contextlib
 import time
 from pathlib import Path
 
 from torobo_sim import __version__
 from torobo_sim.analysis import confounds, figures, fronts, latent, metrics, report, samples
 from torobo_sim.analysis.inputs import ensure_states, load_runs
-from torobo_sim.analysis.output import check_out_dir, staged_out_dir
+from torobo_sim.analysis.output import check_out_dir, prepare_out_dir, staged_out_dir
 from torobo_sim.fileio import write_json, write_text
 
 OUTPUT_NAMES = ("metrics.json", "report.md", "figures")
@@ -133,21 +137,48 @@ def read_logs(items) -> list:
     return runs
 
 
-def analyze(items, out_dir, force: bool = False) -> dict:
-    """Read the logs, compute, write metrics.json, report.md and figures/ under out_dir.
-    Returns the result with ``timing`` (read_s, compute_s, figures_s, write_s)."""
-    check_out_dir(Path(out_dir), OUTPUT_NAMES, force)  # before the work; the folder is made after it
+@contextlib.contextmanager
+def into_folder(out_dir: Path, names, force: bool):
+    """Write straight into ``out_dir``, made if missing (``output.prepare_out_dir``)."""
+    yield prepare_out_dir(Path(out_dir), names, force)
+
+
+def run_pipeline(items, out_dir, names, force: bool, write, generated_by: str = "torobo-sim analyze",
+                 accept=None, folder=into_folder) -> dict:
+    """The skeleton of every analysis of a set of logs: refuse an output folder that holds
+    ``names`` (unless ``force``) before any work, read the logs (``read_logs``), let
+    ``accept(runs)`` refuse the set (it raises), compute (``generated_by`` recorded), then in
+    the folder ``folder(out_dir, names, force)`` yields draw the figures into ``figures/``
+    and ``write(folder, result, runs)`` the files. Returns the result with ``out`` (the
+    folder) and ``timing`` (read_s, compute_s, figures_s, write_s, runs)."""
+    check_out_dir(Path(out_dir), names, force)  # before the work; the folder is made after it
     t0 = time.perf_counter()
     runs = read_logs(items)
+    if accept is not None:
+        accept(runs)
     t1 = time.perf_counter()
     result, panels = compute(runs)
+    result["generated_by"] = generated_by
     t2 = time.perf_counter()
-    with staged_out_dir(Path(out_dir), OUTPUT_NAMES, force) as stage:  # replaces out_dir whole when complete
-        result["figures"] = draw(runs, result, panels, stage / "figures")
+    with folder(Path(out_dir), names, force) as target:
+        result["figures"] = draw(runs, result, panels, target / "figures")
         t3 = time.perf_counter()
-        write_json(stage / "metrics.json", result)
-        write_text(stage / "report.md", report.render(result))
+        write(target, result, runs)
     t4 = time.perf_counter()
+    result["out"] = Path(out_dir)
     result["timing"] = {"read_s": t1 - t0, "compute_s": t2 - t1, "figures_s": t3 - t2, "write_s": t4 - t3,
                         "runs": len(runs)}
     return result
+
+
+def _write_analysis(out_dir: Path, result: dict, _runs) -> None:
+    write_json(out_dir / "metrics.json", result)
+    write_text(out_dir / "report.md", report.render(result))
+
+
+def analyze(items, out_dir, force: bool = False) -> dict:
+    """Read the logs, compute, write metrics.json, report.md and figures/ under out_dir
+    (``run_pipeline``; ``output.staged_out_dir`` replaces the folder whole
+    when it is complete). Returns the result with ``out`` and
+    ``timing`` (read_s, compute_s, figures_s, write_s)."""
+    return run_pipeline(items, out_dir, OUTPUT_NAMES, force, _write_analysis, folder=staged_out_dir)

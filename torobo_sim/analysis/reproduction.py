@@ -7,9 +7,12 @@ from __future__ import annotations
 import json
 import tomllib
 
+from torobo_sim.analysis import pipeline
 from torobo_sim.analysis.metrics import ADAPTIVE, METRICS, POLICIES, effect_verdict
 from torobo_sim.analysis.report import (FIGURE_KINDS, SIGNATURE, confound_lines, dwell_table, fmt, fmt_ci, front_lines,
                                         policy_statement, policy_table, rules_text)
+from torobo_sim.errors import UserError
+from torobo_sim.fileio import write_json, write_text
 from torobo_sim.policies import LEARNED_PREFIX, is_learned
 
 N_MODELS = 4
@@ -234,3 +237,35 @@ def render(result: dict, runs_dir: str, gaps: list[str], runs=()) -> str:
             L += [f"- {name.replace('+', ' and ')} (one embedding), model {k['model']}: " + "; ".join(shares), "",
                   f"![kernel PCA {name}]({figs['kpca'][name]})", ""]
     return "\n".join(L) + "\n"
+
+
+OUTPUT_NAMES = ("REPRODUCTION.md", "reproduction_metrics.json")
+
+
+class IncompleteSet(UserError):
+    """The experiment set lacks runs of the study's design (``completeness``)."""
+
+
+def reproduce(runs_dir, out_dir, force: bool = False, allow_incomplete: bool = False, tasks=None) -> dict:
+    """REPRODUCTION.md, reproduction_metrics.json and figures/ under ``out_dir`` from the
+    experiments' logs in ``runs_dir`` (``pipeline.run_pipeline``, the skeleton of
+    ``analyze``). A set incomplete over ``tasks`` (the design's task names; default those
+    of the runs: ``completeness``) is refused (``IncompleteSet``) before anything is written
+    unless ``allow_incomplete`` (then its gaps are stated). Returns the result with ``out``,
+    ``timing`` and ``gaps``."""
+    gaps = []
+
+    def accept(runs):
+        gaps.extend(completeness(runs, tasks=tasks))
+        if gaps and not allow_incomplete:
+            raise IncompleteSet(f"{runs_dir}: incomplete experiment set ({'; '.join(gaps[:3])}"
+                                f"{'; ...' if len(gaps) > 3 else ''})")
+
+    def write(out, result, runs):
+        write_json(out / "reproduction_metrics.json", result)
+        write_text(out / "REPRODUCTION.md", render(result, runs_dir, gaps, runs))
+
+    result = pipeline.run_pipeline([runs_dir], out_dir, OUTPUT_NAMES, force, write,
+                                   generated_by="torobo-sim reproduce", accept=accept)
+    result["gaps"] = gaps
+    return result

@@ -1,8 +1,6 @@
 """``torobo-sim reproduce RUNS_DIR``: analysis/REPRODUCTION.md (signature tables, adaptive
 against fixed, figures in analysis/figures/) from the full experiment logs."""
 
-from pathlib import Path
-
 HELP = 'write analysis/REPRODUCTION.md from the full experiments'  # the one line `torobo-sim --help` shows
 
 
@@ -18,27 +16,16 @@ def configure(p):
 
 
 def run(args):
-    import time
-
-    from torobo_sim.analysis import pipeline, reproduction
-    from torobo_sim.analysis.output import check_out_dir, prepare_out_dir
+    from torobo_sim.analysis.reproduction import IncompleteSet, reproduce
     from torobo_sim.env.task import task_names
-    from torobo_sim.fileio import write_json, write_text
     from torobo_sim.errors import UserError
 
-    names = ("REPRODUCTION.md", "reproduction_metrics.json")
-    check_out_dir(Path(args.out), names, args.force)  # before the work; the folder is made after it
-    t0 = time.perf_counter()
-    runs = pipeline.read_logs([args.runs_dir])
-    gaps = reproduction.completeness(runs, tasks=task_names())  # the design: every task file
-    if gaps and not args.allow_incomplete:
-        raise UserError(f"{args.runs_dir}: incomplete experiment set ({'; '.join(gaps[:3])}"
-                        f"{'; ...' if len(gaps) > 3 else ''}); use --allow-incomplete to report it anyway")
-    result, panels = pipeline.compute(runs)
-    out = prepare_out_dir(Path(args.out), names, args.force)
-    result["generated_by"] = "torobo-sim reproduce"
-    result["figures"] = pipeline.draw(runs, result, panels, out / "figures")
-    write_json(out / "reproduction_metrics.json", result)
-    write_text(out / "REPRODUCTION.md", reproduction.render(result, args.runs_dir, gaps, runs))
-    print(f"{out / 'REPRODUCTION.md'}: {len(runs)} logs in {time.perf_counter() - t0:.1f} s; figures in {out / 'figures'}")
+    try:  # the design: every task file
+        result = reproduce(args.runs_dir, args.out, force=args.force, allow_incomplete=args.allow_incomplete,
+                           tasks=task_names())
+    except IncompleteSet as e:
+        raise UserError(f"{e}; use --allow-incomplete to report it anyway") from None
+    out, t = result["out"], result["timing"]
+    seconds = t["read_s"] + t["compute_s"] + t["figures_s"] + t["write_s"]
+    print(f"{out / 'REPRODUCTION.md'}: {t['runs']} logs in {seconds:.1f} s; figures in {out / 'figures'}")
     return 0
