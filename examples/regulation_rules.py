@@ -37,7 +37,8 @@ def through_gym(env, rule_name, seed):
 
 
 def through_runner(task, model, rule_name, seed, steps, folder):
-    out = Path(folder) / f"{task}_{rule_name}_{seed}.mcap"
+    """``task``: the env's task (a loaded ``torobo_sim.Task``), run as it is."""
+    out = Path(folder) / f"{task.name}_{rule_name}_{seed}.mcap"
     torobo_sim.run_episode(task, model, policy=rule_name, seed=seed, steps=steps, out_path=out,
                            log_transforms=False)
     return torobo_sim.read_run(out, states=False).steps
