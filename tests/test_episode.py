@@ -110,6 +110,21 @@ def test_interrupted_runs_of_every_driver_write_one_record(tmp_path):
     assert int(records[1]["completed_steps"]) == inter.steps == 5
 
 
+def test_interact_keeps_its_log_when_the_simulation_diverges(tmp_path):
+    from torobo_sim.runner.interact import HeadlessViewer, run_interactive
+
+    def blow_up(t, viewer, sim):
+        if t == 6:
+            sim.physics.data.ptr.qvel[:] = np.nan
+
+    res = run_interactive("task1", MODEL, tmp_path / "diverged.mcap", steps=20, viewer=HeadlessViewer(), realtime=False,
+                          on_step=blow_up)
+    log = read_run(res.path, states=False)
+    record = log.metadata[schema.INTERRUPTED_METADATA]
+    assert res.steps == len(log) == 6 and res.ended.startswith("diverged: ")
+    assert record["reason"] == "diverged" and "network step 6" in record["detail"] and record["completed_steps"] == "6"
+
+
 def test_each_parameter_section_is_built_once_per_episode(monkeypatch):
     from torobo_sim import params
     from torobo_sim.runner.episode import build_episode

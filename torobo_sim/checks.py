@@ -38,7 +38,7 @@ class Field:
     def expected(self) -> str:
         """What a valid value is, in words: 'a finite number in (0, 4]'."""
         if self.kind is str:
-            return f"one of {', '.join(self.choices)}"
+            return f"one of {', '.join(self.choices)}" if self.choices else "a string"
         if self.kind is bool:
             return "true or false"
         what = "a finite number" if self.kind is float else "an integer"

@@ -170,11 +170,11 @@ class Episode:
         self.writer = writer
         return writer
 
-    def mark_interrupted(self, reason: str, signal_name: str = "") -> None:
+    def mark_interrupted(self, reason: str, signal_name: str = "", detail: str = "") -> None:
         """The schema's one interrupted record (``logs.schema.interrupted_record``)."""
         from torobo_sim.logs.schema import INTERRUPTED_METADATA, interrupted_record
 
-        self.writer.add_metadata(INTERRUPTED_METADATA, interrupted_record(reason, self.t, signal_name))
+        self.writer.add_metadata(INTERRUPTED_METADATA, interrupted_record(reason, self.t, signal_name, detail))
 
     def close_log(self) -> None:
         """Finish the log (every row written so far)."""

@@ -3,8 +3,9 @@
 The search variables ``theta`` are the study's rule relative to the task's calibrated values
 (``theta_to_regulation``); a candidate's score is the mean objective J = C + lambda * L_A
 (``torobo_sim.analysis.objectives``) over its training episodes: every model on every
-training seed, each episode run through the Gymnasium meta-prior environment, the episodes
-of one generation in parallel as Ray tasks. The optimiser's state is checkpointed after
+training seed, each episode the one step of ``runner.episode`` driven by the adaptive rule
+with the candidate's values (its rows are those the Gymnasium meta-prior environment gives
+under ``RegulatorRule``), the episodes of one generation in parallel as Ray tasks. The optimiser's state is checkpointed after
 every generation, so the same call resumes.
 
 The checkpoint (``OUT.json.ckpt``) is numbers and text only, never a pickle: an ``.npz`` read
