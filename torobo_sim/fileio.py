@@ -41,12 +41,11 @@ from torobo_sim.errors import OutputExists, UserError
 def check_output_path(path: str | os.PathLike, force: bool = False) -> Path:
     """Validate an output file path before any work starts: UserError if it exists (without
     ``force``) or is a folder, if its folder is missing, or if the folder is not writable."""
-    path = Path(path)
+    path = check_name_length(path)  # first: a name too long makes every stat below fail
     if path.is_dir():
         raise UserError(f"{path}: is a folder, expected a file path")
     if path.exists() and not path.is_file():
         raise UserError(f"{path}: not a regular file (a device, FIFO or socket); outputs must be regular files")
-    check_name_length(path)
     holder = lock_holder(path)
     if holder is not None:
         raise UserError(f"{path}: being written by another process ({holder})")
