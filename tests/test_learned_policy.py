@@ -200,7 +200,7 @@ def _fake_run(task, model, policy, conflict_value, x_free, seed=0):
 
     steps = _steps(x_free)
     steps["excess_torque"] = np.where(steps["phase"] == "interaction", conflict_value, 0.0)
-    return SimpleNamespace(task=task, model=model, policy=policy, seed=seed, w_high=W_H, w_low=W_L,
+    return SimpleNamespace(task=task, model=model, policy=policy, seed=seed, w_high=W_H, w_low=W_L, structured=True,
                            log=SimpleNamespace(steps=steps, run={}))
 
 

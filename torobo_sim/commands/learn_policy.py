@@ -22,7 +22,7 @@ def configure(p):
     p.add_argument("--train-seeds", default=None,
                    help=f"training run seeds (default: {','.join(map(str, lp.TRAIN_SEEDS))}; never 0, 1, 2 or 100)")
     p.add_argument("--steps", type=int, default=lp.TRAIN_STEPS, help=f"training episode length (default {lp.TRAIN_STEPS})")
-    p.add_argument("--popsize", type=int, default=6, help="CMA-ES population per generation (default 6)")
+    p.add_argument("--popsize", type=int, default=lp.POPSIZE, help=f"CMA-ES population per generation (default {lp.POPSIZE})")
     p.add_argument("--seed", type=int, default=0, help="CMA-ES's seed (recorded in the policy file)")
     p.add_argument("--address", default=None, help="Ray cluster to attach to (default: RAY_ADDRESS, else a new local Ray)")
     p.add_argument("--max-parallel", type=int, default=None, help="CPUs of the local Ray (default: all)")
@@ -30,41 +30,14 @@ def configure(p):
 
 
 def run(args):
-    from pathlib import Path
-
-    from tqdm import tqdm
-
     from torobo_sim.commands._args import parse_seeds
-    from torobo_sim.env.task import load_task, resolve_task
-    from torobo_sim.errors import UserError
-    from torobo_sim.fileio import check_output_path, refuse_same
     from torobo_sim.runner import learn_policy as lp
-    from torobo_sim.runner.experiment import find_models
 
-    out = check_output_path(Path(args.out), args.force)
-    protocol = load_task(args.task)
-    models = find_models(protocol, args.models)
-    seeds = parse_seeds(args.train_seeds, lp.TRAIN_SEEDS)
-    refuse_same(out, resolve_task(args.task), *models)
-    if args.max_parallel is not None and args.max_parallel < 1:
-        raise UserError(f"--max-parallel {args.max_parallel}: expected a positive number of CPUs")
-    cfg, base = lp.search_config(args.task, models, seeds, args.steps, args.budget, args.popsize, args.seed,
-                                 args.lam, args.lambda_scale)
-    search = lp.PolicySearch(cfg, base, Path(f"{out}.ckpt"), None)
-    search.load()  # a damaged or foreign checkpoint is refused before Ray starts
-    evaluate, started = lp.ray_evaluator(str(resolve_task(args.task)), models, seeds, cfg.steps,
-                                         address=args.address, num_cpus=args.max_parallel)
-    search.evaluate = evaluate
-    try:
-        with tqdm(total=cfg.budget, desc="candidates", unit="cand") as bar:
-            search.run(progress=bar)
-    finally:
-        if started:
-            import ray
-
-            ray.shutdown()
-    lp.write_policy(search, out, force=args.force)
-    doc = search.policy_document()["provenance"]
+    out, doc = lp.learn_policy(args.task, out=args.out, models=args.models,
+                               train_seeds=parse_seeds(args.train_seeds, lp.TRAIN_SEEDS), steps=args.steps,
+                               budget=args.budget, popsize=args.popsize, seed=args.seed, lam=args.lam,
+                               lambda_scale=args.lambda_scale, address=args.address, max_parallel=args.max_parallel,
+                               force=args.force)
     print(f"{out}: lambda {doc['lambda']:.4g}; best J {doc['best']['objective']:.4g} "
           f"(C {doc['best']['conflict']:.4g} N*m, L_A {doc['best']['autonomy_loss']:.4g}) against the start's "
           f"J {doc['start']['objective']:.4g} (C {doc['start']['conflict']:.4g}, L_A {doc['start']['autonomy_loss']:.4g})")

@@ -40,6 +40,7 @@ PENALTY = 1.0e6     # the score of an infeasible theta (Thr_L >= Thr_H)
 OPTIMIZER = "CMA-ES (cma {version}), sigma0 {sigma0}, bounds {bounds}, popsize {popsize}"
 TRAIN_SEEDS = (200,)
 TRAIN_STEPS = 900
+POPSIZE = 6         # CMA-ES's population per generation
 LAMBDA_SCALES = (0.25, 1.0, 4.0)
 CHECKPOINT_FORMAT = "torobo_sim.learn_policy.checkpoint/2"
 # CMA-ES's numerical state kept in the checkpoint (compared after the replay on resume).
@@ -339,3 +340,35 @@ def write_policy(search: PolicySearch, out: Path, force: bool = False) -> Path:
     """The policy file, atomically; refuses to overwrite unless ``force``."""
     return write_json(check_output_path(out, force), search.policy_document())
 
+
+def learn_policy(task, out, *, budget: int, models: str | None = None, train_seeds=TRAIN_SEEDS,
+                 steps: int = TRAIN_STEPS, popsize: int = POPSIZE, seed: int = 0, lam: float | None = None,
+                 lambda_scale: float | None = None, address: str | None = None, max_parallel: int | None = None,
+                 force: bool = False) -> tuple[Path, dict]:
+    """``torobo-sim learn-policy``: every check before Ray starts (the output, the task, the
+    models of ``models`` (a glob; default the task's data's shipped ones), a damaged or
+    foreign checkpoint), then the search on Ray (a new local Ray of ``max_parallel`` CPUs,
+    shut down after, or the cluster at ``address``), resuming from ``OUT.ckpt``, and the
+    policy file written. Returns (its path, its provenance)."""
+    from tqdm import tqdm
+
+    from torobo_sim.env.task import load_task, resolve_task
+    from torobo_sim.fileio import refuse_same
+    from torobo_sim.runner.experiment import find_models
+    from torobo_sim.runner.sweep import ray_session
+
+    out = check_output_path(Path(out), force)
+    found = find_models(load_task(task), models)
+    refuse_same(out, resolve_task(task), *found)
+    if max_parallel is not None and max_parallel < 1:
+        raise UserError(f"max_parallel {max_parallel}: expected a positive number of CPUs")
+    cfg, base = search_config(task, found, train_seeds, steps, budget, popsize, seed, lam, lambda_scale)
+    search = PolicySearch(cfg, base, Path(f"{out}.ckpt"), None)
+    search.load()  # a damaged or foreign checkpoint is refused before Ray starts
+    with ray_session(address, max_parallel):
+        search.evaluate, _ = ray_evaluator(str(resolve_task(task)), found, train_seeds, cfg.steps, address=address,
+                                           num_cpus=max_parallel)
+        with tqdm(total=cfg.budget, desc="candidates", unit="cand") as bar:
+            search.run(progress=bar)
+    write_policy(search, out, force=force)
+    return out, search.policy_document()["provenance"]
