@@ -208,6 +208,7 @@ def connect(address: str | None = None, num_cpus: int | None = None) -> bool:
 
 
 LOOPBACK = "127.0.0.1"
+RAY_CLUSTER_SWITCH = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"  # Ray's cluster mode (services.get_node_ip_address)
 
 
 def local_cpus(requested: int | None) -> int:
@@ -227,13 +228,22 @@ def start_local_ray(num_cpus: int, **options) -> None:
     127.0.0.1 alone, and no dashboard. Ray turns a loopback node IP into the machine's
     external one unless its cluster mode is off (``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0``, read
     by ``services.get_node_ip_address``); the switch is set for this process and its children
-    (Ray's own processes), which never join other nodes."""
+    (Ray's own processes, which inherit it when they start and never join other nodes) while
+    Ray starts, and restored after (a later attach to a cluster from this process is unaffected)."""
     from ray._private import ray_constants
 
-    os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
+    env_before, switch_before = os.environ.get(RAY_CLUSTER_SWITCH), ray_constants.ENABLE_RAY_CLUSTER
+    os.environ[RAY_CLUSTER_SWITCH] = "0"
     ray_constants.ENABLE_RAY_CLUSTER = False
     options = {"log_to_driver": False, "logging_level": "ERROR", **options}
-    ray.init(address="local", num_cpus=num_cpus, include_dashboard=False, _node_ip_address=LOOPBACK, **options)
+    try:
+        ray.init(address="local", num_cpus=num_cpus, include_dashboard=False, _node_ip_address=LOOPBACK, **options)
+    finally:
+        ray_constants.ENABLE_RAY_CLUSTER = switch_before
+        if env_before is None:
+            os.environ.pop(RAY_CLUSTER_SWITCH, None)
+        else:
+            os.environ[RAY_CLUSTER_SWITCH] = env_before
 
 
 def check_listening(address: str, timeout_s: float = 5.0) -> None:
