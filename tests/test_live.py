@@ -34,13 +34,14 @@ async def _receive_steps(url, proc, n):
                 break
         await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
             {"id": 1, "channelId": channels[schema.STEP_TOPIC]["id"]}]}))
-        steps, running = [], []
+        steps, running, offsets = [], [], set()
         while len(steps) < n:
             data = await asyncio.wait_for(ws.recv(), timeout=60)
             if isinstance(data, bytes) and data[0] == 0x01:  # messageData: op, subscription, log time, payload
                 sub, log_time = struct.unpack_from("<IQ", data, 1)
                 record = schema.StepRecord.FromString(data[13:])
-                assert sub == 1 and log_time == round(record.time * 1e9)
+                offsets.add(log_time - round(record.time * 1e9))  # the simulated clock + the log's creation time
+                assert sub == 1 and len(offsets) == 1 and min(offsets) > 1_600_000_000 * 10**9
                 steps.append(record.step)
                 running.append(proc.poll() is None)
         return steps, running, channels

@@ -15,7 +15,7 @@ from mcap_protobuf.decoder import DecoderFactory
 from torobo_sim import paths
 from torobo_sim.errors import UserError
 from torobo_sim.logs import schema
-from torobo_sim.logs.reader import read_run
+from torobo_sim.logs.reader import read_joint_states, read_run, read_transforms
 from torobo_sim.robot.joints import denormalise, normalise
 from torobo_sim.runner.closed_loop import run_episode
 
@@ -98,7 +98,15 @@ def test_same_seed_same_log(tmp_path):
     for p, seed in ((a, 3), (b, 3), (c, 4)):
         run_episode("task1", MODEL, seed=seed, steps=130, out_path=p)
     (msgs_a, meta_a), (msgs_b, meta_b), (_, meta_c) = _messages(a), _messages(b), _messages(c)
-    assert msgs_a == msgs_b and meta_a == meta_b
+    # byte-identical but for the provenance record and the message times it offsets (docs/output_files.md)
+    off_a, off_b = (int(m.pop("provenance")["time_offset_ns"]) for m in (meta_a, meta_b))
+    unstamped = ("/torobo/step", "/torobo/states")  # messages without a header stamp: byte-identical
+    assert [(t, d) for t, _lt, d in msgs_a if t in unstamped] == [(t, d) for t, _lt, d in msgs_b if t in unstamped]
+    assert meta_a == meta_b
+    assert [(t, lt - off_a) for t, lt, _d in msgs_a] == [(t, lt - off_b) for t, lt, _d in msgs_b]
+    for read in (read_transforms, read_joint_states):  # stamped ones: the same values and simulated times
+        for x, y in zip(read(a), read(b)):
+            np.testing.assert_array_equal(x, y)
     assert meta_c["run"]["seeds"] != meta_a["run"]["seeds"]
 
 

@@ -104,10 +104,12 @@ def run_metadata(task, model: str, policy: str, seed: int, regulation: dict | No
 
 def write_log(path, task, model: str, policy: str, columns: dict, *, seed: int = 0,
               regulation: dict | None = None, states: dict | None = None, transforms: dict | None = None,
-              geometry: list | None = None, force: bool = False, drop_fields=()) -> Path:
+              geometry: list | None = None, force: bool = False, drop_fields=(),
+              provenance: dict | None = None) -> Path:
     """Write a log of ``task`` (a label, a ``SyntheticTask`` or a task file, ``as_task``) whose step columns are exactly ``columns`` (``w`` and ``phase`` needed;
     missing metrics default to 0, vectors to zeros). ``states``: d_l1 (T, 60), d_l2 (T, 30).
-    ``transforms``: names, pos (T, n, 3), quat (T, n, 4). ``drop_fields``: fields left unset."""
+    ``transforms``: names, pos (T, n, 3), quat (T, n, 4). ``drop_fields``: fields left unset.
+    ``provenance``: the log's ``provenance`` record (default: made now, ``logs.provenance``)."""
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     n = len(columns["w"])
     cols = {"step": np.arange(n), "time": np.arange(n) / STEP_HZ, "primitive": np.full(n, "")}
@@ -116,7 +118,8 @@ def write_log(path, task, model: str, policy: str, columns: dict, *, seed: int =
     cols.update({k: np.zeros((n, 6)) for k in VECTORS6})
     cols["er_iterations"] = np.zeros(n, dtype=int)
     cols.update(columns)
-    writer = RunLogWriter(path, run_metadata(task, model, policy, seed, regulation), force=force)
+    writer = RunLogWriter(path, run_metadata(task, model, policy, seed, regulation), force=force,
+                          provenance=provenance)
     try:
         if geometry is not None:
             writer.add_metadata("geometry", {"geoms": geometry})
@@ -227,10 +230,11 @@ def _task_code(name: str) -> int:
 
 
 def write_simulated(path, task, model: str, policy: str, seed: int = 0, steps: int = 3000,
-                    model_index: int = 0, effect: float = 1.0, robot: bool = False, force: bool = False) -> Path:
+                    model_index: int = 0, effect: float = 1.0, robot: bool = False, force: bool = False,
+                    provenance: dict | None = None) -> Path:
     sim = simulate(task, policy, seed, steps, model_index, effect, robot)
     return write_log(path, task, model, policy, sim["columns"], seed=seed, states=sim["states"],
-                     transforms=sim["transforms"], geometry=sim["geometry"], force=force)
+                     transforms=sim["transforms"], geometry=sim["geometry"], force=force, provenance=provenance)
 
 
 def write_experiment(folder, models: int = 4, tasks=None,

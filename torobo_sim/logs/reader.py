@@ -15,6 +15,7 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from torobo_sim.errors import UserError
 from torobo_sim.logs import schema
+from torobo_sim.logs.provenance import time_offset_ns
 
 @dataclass
 class RunLog:
@@ -128,13 +129,22 @@ def read_metadata(path) -> dict:
     return metadata
 
 
+def stamp_time(timestamp, offset_ns: int) -> float:
+    """The simulated time (s) of a header stamp: the log's offset (``provenance``
+    ``time_offset_ns``) taken off in integer ns, then the ns as seconds (one correctly rounded
+    division: the simulated time the writer got, to the nanosecond)."""
+    return (timestamp.seconds * 1_000_000_000 + timestamp.nanos - offset_ns) / 1e9
+
+
 def read_transforms(path):
-    """Link poses per step: (names, times (T,), pos (T, n, 3), quat wxyz (T, n, 4))."""
+    """Link poses per step: (names, times (T,), pos (T, n, 3), quat wxyz (T, n, 4)); times
+    on the simulated clock (``stamp_time``)."""
     names, times, pos, quat = None, [], [], []
+    offset = time_offset_ns(read_metadata(path))
     for _topic, msg in iter_topic(path, [schema.TF_TOPIC]):
         if names is None:
             names = [t.child_frame_id for t in msg.transforms]
-        times.append(msg.transforms[0].timestamp.seconds + 1e-9 * msg.transforms[0].timestamp.nanos)
+        times.append(stamp_time(msg.transforms[0].timestamp, offset))
         pos.append([(t.translation.x, t.translation.y, t.translation.z) for t in msg.transforms])
         quat.append([(t.rotation.w, t.rotation.x, t.rotation.y, t.rotation.z) for t in msg.transforms])
     if names is None:
@@ -144,12 +154,13 @@ def read_transforms(path):
 
 def read_joint_states(path):
     """All joints per step (``/torobo/joints``, foxglove.JointStates): (names, times (T,),
-    angles (T, n) rad); UserError naming the file if the log has none."""
+    angles (T, n) rad; times on the simulated clock); UserError naming the file if the log has none."""
     names, times, angles = None, [], []
+    offset = time_offset_ns(read_metadata(path))
     for _topic, msg in iter_topic(path, [schema.JOINTS_TOPIC]):
         if names is None:
             names = [j.name for j in msg.joints]
-        times.append(msg.timestamp.seconds + 1e-9 * msg.timestamp.nanos)
+        times.append(stamp_time(msg.timestamp, offset))
         angles.append([j.position for j in msg.joints])
     if names is None:
         raise UserError(f"{Path(path)}: log has no joint states on {schema.JOINTS_TOPIC}")

@@ -67,8 +67,15 @@ def _set_size(size, xyz) -> None:
     size.x, size.y, size.z = (float(v) for v in xyz)
 
 
-def _stamp(timestamp, time: float) -> None:
-    sec, nsec = divmod(int(round(time * 1e9)), 1_000_000_000)
+def stamp_ns(time: float, offset_ns: int = 0) -> int:
+    """A message time in integer ns: the simulated ``time`` (s) rounded to ns, plus the log's
+    ``offset_ns`` (``logs.provenance``: its creation time), added as integers (no float
+    rounding of a 10^18 ns total)."""
+    return int(round(time * 1e9)) + int(offset_ns)
+
+
+def _stamp(timestamp, time: float, offset_ns: int = 0) -> None:
+    sec, nsec = divmod(stamp_ns(time, offset_ns), 1_000_000_000)
     timestamp.seconds, timestamp.nanos = int(sec), int(nsec)
 
 
@@ -113,7 +120,7 @@ def add_geom(entity: SceneEntity, geom: dict) -> bool:
     return True
 
 
-def robot_scene(geoms: list[dict], time: float = 0.0) -> SceneUpdate:
+def robot_scene(geoms: list[dict], time: float = 0.0, offset_ns: int = 0) -> SceneUpdate:
     """One entity per body that has drawn geoms: id and frame_id the body's name (its
     ``/tf`` child frame), frame-locked so it moves with the frame, no lifetime (it stays)."""
     update = SceneUpdate()
@@ -124,7 +131,7 @@ def robot_scene(geoms: list[dict], time: float = 0.0) -> SceneUpdate:
             continue
         if body not in entities:
             e = SceneEntity(id=body, frame_id=body, frame_locked=True)
-            _stamp(e.timestamp, time)
+            _stamp(e.timestamp, time, offset_ns)
             entities[body] = e
         add_geom(entities[body], g)
     for e in entities.values():
@@ -133,14 +140,14 @@ def robot_scene(geoms: list[dict], time: float = 0.0) -> SceneUpdate:
     return update
 
 
-def force_arrows(hand_pos, force_vec, regime: str, time: float) -> SceneUpdate:
+def force_arrows(hand_pos, force_vec, regime: str, time: float, offset_ns: int = 0) -> SceneUpdate:
     """The human's force at each wrist: an arrow from the wrist (``hand_pos`` (2, 3) m, world)
     along the force (``force_vec`` (2, 3) N, world), FORCE_SCALE m per N, coloured by
     ``regime`` ('high' or 'low'). One entity in the world frame, replaced every step; a wrist
     without force draws nothing."""
     update = SceneUpdate()
     e = SceneEntity(id=HUMAN_FORCE_ENTITY, frame_id=WORLD_FRAME)
-    _stamp(e.timestamp, time)
+    _stamp(e.timestamp, time, offset_ns)
     rgb = REGIME_RGB[regime]
     for p, f in zip(np.asarray(hand_pos, float).reshape(2, 3), np.asarray(force_vec, float).reshape(2, 3)):
         magnitude = float(np.linalg.norm(f))
@@ -157,10 +164,11 @@ def force_arrows(hand_pos, force_vec, regime: str, time: float) -> SceneUpdate:
     return update
 
 
-def joint_states(names, time: float, position, velocity=None, effort=None) -> JointStates:
-    """All joints at one step: angle (rad), velocity (rad/s) and motor torque (N*m) each."""
+def joint_states(names, time: float, position, velocity=None, effort=None, offset_ns: int = 0) -> JointStates:
+    """All joints at one step: angle (rad), velocity (rad/s) and motor torque (N*m) each;
+    stamped at ``time`` + ``offset_ns`` (``stamp_ns``)."""
     msg = JointStates()
-    _stamp(msg.timestamp, time)
+    _stamp(msg.timestamp, time, offset_ns)
     position = np.asarray(position, dtype=float)
     velocity = None if velocity is None else np.asarray(velocity, dtype=float)
     effort = None if effort is None else np.asarray(effort, dtype=float)

@@ -16,7 +16,9 @@ Metadata record ``run``: config, task file, seeds, model checksums, package vers
 ``log_schema`` (``LOG_SCHEMA``) and ``metadata_sha256``, the checksum of the record's other
 fields (``metadata_checksum``), checked on read. Optional records: ``interrupted`` (the run
 ended before its planned steps: ``interrupted_record``), ``recovered`` (the log was rebuilt from a killed run's partial file
-by ``torobo-sim recover``; its step count).
+by ``torobo-sim recover``; its step count). Every log also has a ``provenance`` record (git
+commit and dirty flag, package and dependency versions, creation time, the offset of its message
+times, the numerics version: ``logs.provenance``).
 
 Row t of ``/torobo/step`` is the network step t: what the network saw and decided at t
 (X_t, w_t, its target) and the consequence of that decision, the env step that executed
@@ -46,6 +48,7 @@ INTERRUPTED_METADATA = "interrupted"
 # Why a run ended before its planned steps (the ``reason`` of ``interrupted_record``).
 INTERRUPT_REASONS = ("signal", "stopped", "viewer closed", "diverged")
 RECOVERED_METADATA = "recovered"
+PROVENANCE_METADATA = "provenance"  # which code made the log, and when (logs/provenance.py)
 METADATA_CHECKSUM = "metadata_sha256"
 
 

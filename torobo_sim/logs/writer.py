@@ -9,7 +9,10 @@ Crash safety: the writer ends the MCAP chunk in progress and fsyncs the file eve
 SIGKILL or a power loss loses at most the last chunk's steps; ``torobo-sim recover`` turns
 such a ``.partial`` into a valid log (``logs.recover``). The ``run`` metadata carries
 ``metadata_sha256``, a checksum of its own content (``schema.metadata_checksum``), checked
-on read.
+on read. A second record, ``provenance`` (``logs.provenance``), names the code that made the
+log and when; every message's log/publish time and header stamp is the simulated time offset
+by its ``time_offset_ns`` (the creation time), so a viewer shows a real date; the readers
+subtract it again (``logs.reader``).
 
 An interrupted run never replaces a finished log: when the ``interrupted`` record has been
 written (``add_metadata(schema.INTERRUPTED_METADATA, ...)``) and a file already stands at the
@@ -35,14 +38,13 @@ from mcap_protobuf.writer import Writer
 from torobo_sim.errors import OutputExists
 from torobo_sim.fileio import check_output_path, commit, disk_errors, output_lock, sync_file
 from torobo_sim.logs import scene, schema
+from torobo_sim.logs.provenance import provenance_record
 
 # Step rows per chunk: the writer closes a chunk (and fsyncs) at least this often. 10 rows are
 # one second of a run at the network's 10 Hz, and a few tenths of a second of wall time.
 CHUNK_STEPS = 10
 
 
-def _ns(t: float) -> int:
-    return int(round(t * 1e9))
 
 
 class RunLogWriter:
@@ -50,7 +52,13 @@ class RunLogWriter:
     ``discard()`` removes the partial file instead. A full disk at any write is a one-line
     UserError (``fileio.disk_errors``) after which the partial file is gone."""
 
-    def __init__(self, path, metadata: dict, force: bool = False, chunk_steps: int = CHUNK_STEPS):
+    def __init__(self, path, metadata: dict, force: bool = False, chunk_steps: int = CHUNK_STEPS,
+                 provenance: dict | None = None):
+        """``metadata``: the ``run`` record (``logs.metadata.run_record``), written as given;
+        ``provenance``: the ``provenance`` record (default: ``provenance.provenance_record()``,
+        made now), whose ``time_offset_ns`` every message time and stamp is offset by."""
+        self.provenance = dict(provenance if provenance is not None else provenance_record())
+        self.time_offset_ns = int(self.provenance["time_offset_ns"])
         self.path = check_output_path(path, force)
         self.final_path = self.path      # where close() put the log (``interrupted_path`` beside an old one)
         self.interrupted = False
@@ -65,10 +73,15 @@ class RunLogWriter:
                 self._writer = Writer(self._file)
                 self._writer.add_metadata(schema.RUN_METADATA, schema.seal_metadata(
                     {k: _as_text(v) for k, v in metadata.items()}))
+                self._writer.add_metadata(schema.PROVENANCE_METADATA, {k: _as_text(v) for k, v in self.provenance.items()})
         except BaseException:
             self.discard()
             raise
         self.steps_written = 0
+
+    def _ns(self, t: float) -> int:
+        """A message's log/publish time: simulated seconds, offset to the creation time."""
+        return scene.stamp_ns(t, self.time_offset_ns)
 
     @property
     def partial_path(self) -> Path:
@@ -103,43 +116,43 @@ class RunLogWriter:
             else:
                 setattr(msg, name, value)
         with self._guard():
-            self._writer.write_message(schema.STEP_TOPIC, msg, log_time=_ns(record["time"]),
-                                       publish_time=_ns(record["time"]), sequence=record["step"])
+            self._writer.write_message(schema.STEP_TOPIC, msg, log_time=self._ns(record["time"]),
+                                       publish_time=self._ns(record["time"]), sequence=record["step"])
         self.steps_written += 1
 
     def write_states(self, step: int, time: float, w: float, d_l1, d_l2) -> None:
         msg = schema.LatentStates(step=step, w=w)
         msg.d_l1.extend(np.asarray(d_l1, dtype=float).tolist())
         msg.d_l2.extend(np.asarray(d_l2, dtype=float).tolist())
-        self._write(schema.STATES_TOPIC, msg, log_time=_ns(time), publish_time=_ns(time), sequence=step)
+        self._write(schema.STATES_TOPIC, msg, log_time=self._ns(time), publish_time=self._ns(time), sequence=step)
 
     def write_transforms(self, step: int, time: float, names, pos, quat) -> None:
         """Every link's pose in ``world`` (foxglove.FrameTransforms); quat is wxyz."""
         msg = FrameTransforms()
-        sec, nsec = divmod(_ns(time), 1_000_000_000)
+        sec, nsec = divmod(self._ns(time), 1_000_000_000)
         for name, p, q in zip(names, np.asarray(pos, float), np.asarray(quat, float)):
             tf = FrameTransform(parent_frame_id="world", child_frame_id=name)
             tf.timestamp.seconds, tf.timestamp.nanos = int(sec), int(nsec)
             tf.translation.x, tf.translation.y, tf.translation.z = p.tolist()
             tf.rotation.w, tf.rotation.x, tf.rotation.y, tf.rotation.z = q.tolist()
             msg.transforms.append(tf)
-        self._write(schema.TF_TOPIC, msg, log_time=_ns(time), publish_time=_ns(time), sequence=step)
+        self._write(schema.TF_TOPIC, msg, log_time=self._ns(time), publish_time=self._ns(time), sequence=step)
 
     # --- Foxglove-native channels (logs/scene.py builds the messages) --------------------
     def write_robot_scene(self, geoms: list[dict], time: float = 0.0) -> None:
         """The robot's geoms as ``foxglove.SceneUpdate`` entities on the ``/tf`` frames (once)."""
-        self._write(schema.ROBOT_SCENE_TOPIC, scene.robot_scene(geoms, time),
-                                   log_time=_ns(time), publish_time=_ns(time), sequence=0)
+        self._write(schema.ROBOT_SCENE_TOPIC, scene.robot_scene(geoms, time, self.time_offset_ns),
+                                   log_time=self._ns(time), publish_time=self._ns(time), sequence=0)
 
     def write_human_force(self, step: int, time: float, hand_pos, force_vec, regime: str) -> None:
         """The human's force at each wrist as arrows coloured by ``regime`` ('high'/'low')."""
-        self._write(schema.HUMAN_FORCE_TOPIC, scene.force_arrows(hand_pos, force_vec, regime, time),
-                                   log_time=_ns(time), publish_time=_ns(time), sequence=step)
+        self._write(schema.HUMAN_FORCE_TOPIC, scene.force_arrows(hand_pos, force_vec, regime, time, self.time_offset_ns),
+                                   log_time=self._ns(time), publish_time=self._ns(time), sequence=step)
 
     def write_joint_states(self, step: int, time: float, names, position, velocity=None, effort=None) -> None:
         """All joints (``foxglove.JointStates``): angle, velocity, motor torque."""
-        self._write(schema.JOINTS_TOPIC, scene.joint_states(names, time, position, velocity, effort),
-                                   log_time=_ns(time), publish_time=_ns(time), sequence=step)
+        self._write(schema.JOINTS_TOPIC, scene.joint_states(names, time, position, velocity, effort, self.time_offset_ns),
+                                   log_time=self._ns(time), publish_time=self._ns(time), sequence=step)
 
     def _write(self, topic, message, **times) -> None:
         with self._guard():
