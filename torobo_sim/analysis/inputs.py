@@ -13,7 +13,8 @@ from torobo_sim.errors import UserError
 from torobo_sim.fileio import sha256_file
 from torobo_sim.logs import schema
 from torobo_sim.logs.metadata import RunMetadata
-from torobo_sim.logs.reader import RunLog, iter_topic, read_run
+from torobo_sim.logs.provenance import numerics_version
+from torobo_sim.logs.reader import RunLog, iter_topic, read_metadata, read_run
 
 
 @dataclass
@@ -32,6 +33,7 @@ class Run:
     structured: bool      # summaries over interaction steps only (``samples.summary_mask``)
     model_data: str       # what the model was trained on (tasks on the same data share a KPCA embedding)
     meta: RunMetadata     # the run record (``logs.metadata``)
+    numerics: str = "unknown"  # the numerics version that made it (its ``provenance`` record)
 
     @property
     def key(self) -> tuple:
@@ -78,12 +80,35 @@ def load_run(path: Path, states: bool = True) -> Run:
         raise UserError(f"{path}: {e}") from None
     return Run(path=Path(path), sha256=sha256_file(path), task=meta.task, model=meta.model, policy=meta.policy,
                seed=meta.seed, w_high=w_high, w_low=w_low, log=log, structured=meta.structured,
-               model_data=str(meta["model_data"]), meta=meta)
+               model_data=str(meta["model_data"]), meta=meta, numerics=numerics_version(log.metadata))
 
 
-def load_runs(items, states: bool = True, workers: int = 2) -> list[Run]:
+class MixedNumerics(UserError):
+    """Logs made under different numerics versions, refused as one statistic's input."""
+
+
+def check_numerics(versions, allow_mixed: bool = False) -> None:
+    """``versions``: (path, numerics version) pairs. MixedNumerics (one line naming two logs
+    and their versions) unless they share one version, or ``allow_mixed``. A log without a
+    ``provenance`` record counts as 'unknown'."""
+    first = {}
+    for path, version in versions:
+        first.setdefault(str(version), path)
+    if len(first) > 1 and not allow_mixed:
+        (va, pa), (vb, pb) = sorted(first.items())[:2]
+        raise MixedNumerics(f"{pa}: numerics version {va}, {pb}: numerics version {vb}: logs of {len(first)} "
+                            "numerics versions cannot be pooled into one statistic")
+
+
+def log_numerics(path) -> str:
+    """A log's numerics version from its metadata alone ('unknown' without provenance)."""
+    return numerics_version(read_metadata(path))
+
+
+def load_runs(items, states: bool = True, workers: int = 2, allow_mixed: bool = False) -> list[Run]:
     """All runs named by ``items``, in path order; UserError if two logs share task, model
-    and policy (they would be counted twice)."""
+    and policy (they would be counted twice), and ``MixedNumerics`` if they were made under
+    different numerics versions (``check_numerics``) unless ``allow_mixed``."""
     paths = collect_log_paths(items)
     with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
         runs = list(pool.map(lambda p: load_run(p, states), paths))
@@ -92,6 +117,7 @@ def load_runs(items, states: bool = True, workers: int = 2) -> list[Run]:
         if r.key in by_key:
             raise UserError(f"{r.path}: same task/model/policy/seed {'/'.join(r.key)} as {by_key[r.key].path}")
         by_key[r.key] = r
+    check_numerics([(r.path, r.numerics) for r in runs], allow_mixed)
     return runs
 
 

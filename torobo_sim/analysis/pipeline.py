@@ -28,7 +28,8 @@ def figure_run(runs, task):
 def compute(runs) -> dict:
     """Statistics and KPCA of a set of runs (no files written)."""
     result = {"generated_by": "torobo-sim analyze", "version": __version__,
-              "inputs": [{"file": str(r.path), "sha256": r.sha256, "task": r.task, "model": r.model,
+              "numerics_versions": sorted({r.numerics for r in runs}),
+              "inputs": [{"file": str(r.path), "sha256": r.sha256, "numerics_version": r.numerics, "task": r.task, "model": r.model,
                           "policy": r.policy, "seed": r.seed, "steps": len(r.log)} for r in runs],
               "rules": {"regime": "high where w >= sqrt(w_high * w_low) (run metadata 'regulation'), else low",
                         "replicates": "a model's runs under several seeds are averaged first; n = models",
@@ -127,10 +128,11 @@ def draw(runs, result: dict, kpca_panels: dict, fig_dir: Path, rel: str = "figur
     return out
 
 
-def read_logs(items) -> list:
+def read_logs(items, allow_mixed: bool = False) -> list:
     """All runs' step channels, plus the latent states of the runs the KPCA uses (only
-    those: the states are half of a log's messages)."""
-    runs = load_runs(items, states=False)
+    those: the states are half of a log's messages); logs of different numerics versions
+    are refused unless ``allow_mixed`` (``inputs.check_numerics``)."""
+    runs = load_runs(items, states=False, allow_mixed=allow_mixed)
     for group in latent.groups(runs):
         for r in latent.pick_runs(runs, group)[1]:
             ensure_states(r)
@@ -144,16 +146,17 @@ def into_folder(out_dir: Path, names, force: bool):
 
 
 def run_pipeline(items, out_dir, names, force: bool, write, generated_by: str = "torobo-sim analyze",
-                 accept=None, folder=into_folder) -> dict:
+                 accept=None, folder=into_folder, allow_mixed: bool = False) -> dict:
     """The skeleton of every analysis of a set of logs: refuse an output folder that holds
     ``names`` (unless ``force``) before any work, read the logs (``read_logs``), let
     ``accept(runs)`` refuse the set (it raises), compute (``generated_by`` recorded), then in
     the folder ``folder(out_dir, names, force)`` yields draw the figures into ``figures/``
     and ``write(folder, result, runs)`` the files. Returns the result with ``out`` (the
-    folder) and ``timing`` (read_s, compute_s, figures_s, write_s, runs)."""
+    folder) and ``timing`` (read_s, compute_s, figures_s, write_s, runs). Logs of different
+    numerics versions are refused (``inputs.MixedNumerics``) unless ``allow_mixed``."""
     check_out_dir(Path(out_dir), names, force)  # before the work; the folder is made after it
     t0 = time.perf_counter()
-    runs = read_logs(items)
+    runs = read_logs(items, allow_mixed)
     if accept is not None:
         accept(runs)
     t1 = time.perf_counter()
@@ -176,9 +179,10 @@ def _write_analysis(out_dir: Path, result: dict, _runs) -> None:
     write_text(out_dir / "report.md", report.render(result))
 
 
-def analyze(items, out_dir, force: bool = False) -> dict:
+def analyze(items, out_dir, force: bool = False, allow_mixed: bool = False) -> dict:
     """Read the logs, compute, write metrics.json, report.md and figures/ under out_dir
     (``run_pipeline``; ``output.staged_out_dir`` replaces the folder whole
     when it is complete). Returns the result with ``out`` and
     ``timing`` (read_s, compute_s, figures_s, write_s)."""
-    return run_pipeline(items, out_dir, OUTPUT_NAMES, force, _write_analysis, folder=staged_out_dir)
+    return run_pipeline(items, out_dir, OUTPUT_NAMES, force, _write_analysis, folder=staged_out_dir,
+                        allow_mixed=allow_mixed)

@@ -79,9 +79,11 @@ def _sort_key(v):
     return (0, float(v)) if isinstance(v, (int, float)) else (1, str(v))
 
 
-def analyze_sweep(folder, out_dir=None, force: bool = False) -> dict:
+def analyze_sweep(folder, out_dir=None, force: bool = False, allow_mixed: bool = False) -> dict:
     """Read DIR's index, write sweep.json, sweep.md and figures/ into ``out_dir`` (default
-    DIR/analysis); returns the result with its figures."""
+    DIR/analysis); returns the result with its figures. The logs' numerics versions (their
+    metadata) must agree unless ``allow_mixed`` (``inputs.check_numerics``)."""
+    from torobo_sim.analysis.inputs import check_numerics, log_numerics
     from torobo_sim.analysis.output import staged_out_dir
 
     folder = Path(folder)
@@ -89,6 +91,8 @@ def analyze_sweep(folder, out_dir=None, force: bool = False) -> dict:
     if axes is None:
         raise UserError(f"{folder}: no {INDEX_NAME} with a grid of two or more points")
     rows, _keys = read_index(folder)
+    logs = [folder / r["path"] for r in rows if r.get("path") and (folder / r["path"]).is_file()]
+    check_numerics([(p, log_numerics(p)) for p in logs], allow_mixed)
     out_dir = Path(out_dir) if out_dir else folder / "analysis"
     with staged_out_dir(out_dir, OUTPUT_NAMES, force) as stage:  # replaces out_dir whole when complete
         result = _write_sweep_analysis(folder, axes, rows, stage)

@@ -11,11 +11,14 @@ def configure(p):
     p.add_argument("--out", metavar="DIR", help="output folder (created; its parent must exist); "
                    "required but for a sweep folder (default: SWEEP/analysis)")
     p.add_argument("--force", action="store_true", help="overwrite metrics.json/report.md/figures in DIR")
+    p.add_argument("--allow-mixed", action="store_true",
+                   help="pool logs made under different numerics versions (default: refused)")
 
 
 def run(args):
     from pathlib import Path
 
+    from torobo_sim.analysis.inputs import MixedNumerics
     from torobo_sim.analysis.pipeline import analyze
     from torobo_sim.analysis.sweep import analyze_sweep, sweep_axes
     from torobo_sim.errors import UserError
@@ -24,7 +27,10 @@ def run(args):
 
     refuse_same(args.out, *args.runs)  # --force replaces the whole folder: never one holding an input
     if len(args.runs) == 1 and Path(args.runs[0]).is_dir() and sweep_axes(args.runs[0]):
-        res = analyze_sweep(args.runs[0], args.out, force=args.force)
+        try:
+            res = analyze_sweep(args.runs[0], args.out, force=args.force, allow_mixed=args.allow_mixed)
+        except MixedNumerics as e:
+            raise UserError(f"{e} (--allow-mixed pools them anyway)") from None
         print(f"sweep over {', '.join(res['axes'])}: {sum(len(e) for p in res['effects'].values() for e in p.values())} "
               f"grid points -> {res['out_dir']}/sweep.json, sweep.md, figures/")
         for line in res["skipped"]:
@@ -32,7 +38,10 @@ def run(args):
         return 0
     if args.out is None:
         raise UserError("--out DIR is required (only a sweep folder has a default)")
-    result = analyze(args.runs, args.out, force=args.force)
+    try:
+        result = analyze(args.runs, args.out, force=args.force, allow_mixed=args.allow_mixed)
+    except MixedNumerics as e:
+        raise UserError(f"{e} (--allow-mixed pools them anyway)") from None
     t = result["timing"]
     print(f"analyzed {t['runs']} logs: read {t['read_s']:.2f} s, statistics+KPCA {t['compute_s']:.2f} s, "
           f"figures {t['figures_s']:.2f} s -> {args.out}/metrics.json, report.md, figures/")

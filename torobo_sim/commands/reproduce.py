@@ -13,16 +13,21 @@ def configure(p):
     p.add_argument("--force", action="store_true", help="overwrite an existing REPRODUCTION.md")
     p.add_argument("--allow-incomplete", action="store_true",
                    help="write it even if the set lacks some of the 4 models x 3 tasks x 3 policies (the gaps are stated)")
+    p.add_argument("--allow-mixed", action="store_true",
+                   help="pool logs made under different numerics versions (default: refused)")
 
 
 def run(args):
+    from torobo_sim.analysis.inputs import MixedNumerics
     from torobo_sim.analysis.reproduction import IncompleteSet, reproduce
     from torobo_sim.env.task import task_names
     from torobo_sim.errors import UserError
 
     try:  # the design: every task file
         result = reproduce(args.runs_dir, args.out, force=args.force, allow_incomplete=args.allow_incomplete,
-                           tasks=task_names())
+                           tasks=task_names(), allow_mixed=args.allow_mixed)
+    except MixedNumerics as e:
+        raise UserError(f"{e} (--allow-mixed pools them anyway)") from None
     except IncompleteSet as e:
         raise UserError(f"{e}; use --allow-incomplete to report it anyway") from None
     out, t = result["out"], result["timing"]
