@@ -164,8 +164,9 @@ def test_rerun_web_mode_serves_on_loopback_for_the_run_only():
     port = free_port()
     lines = []
     sink = RerunSink("web", web_port=port, announce=lines.append)
-    sink.open(None, {"regulation": {"w_high": 1.0, "w_low": 0.01, "thr_low": 0.0005, "thr_high": 0.04,
-                                    "temp": 0.005}}, [])
+    from torobo_sim.analysis import synthetic
+
+    sink.open(None, synthetic.run_metadata("task", "model", "adaptive", 0), [])  # a whole run record
     try:
         assert sink.url.startswith(f"http://127.0.0.1:{port}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A")
         assert lines and sink.url in lines[0]

@@ -10,9 +10,6 @@ from torobo_sim.regime import NAMES as REGIMES, is_high
 SETTLE_STEPS = 5
 
 
-# Each step's regime: ``torobo_sim.regime.is_high`` (w >= sqrt(w_H * w_L)); ``high_w`` is
-# the name runner.calibration imports it by.
-high_w = is_high
 
 
 def run_regimes(run) -> np.ndarray:

@@ -44,7 +44,8 @@ import numpy as np
 
 from torobo_sim import __version__
 from torobo_sim.analysis import samples
-from torobo_sim.analysis.samples import dwell_statistics, high_w
+from torobo_sim.analysis.samples import dwell_statistics
+from torobo_sim.regime import is_high
 from torobo_sim.errors import UserError
 from torobo_sim.fileio import write_text
 
@@ -122,7 +123,7 @@ def accept(inputs: list[dict], w_high: float, w_low: float) -> tuple[bool, list[
     """The acceptance criteria on adaptive runs: (all runs pass, per-run dwell statistics)."""
     stats = []
     for r in inputs:
-        d = dwell_statistics(high_w(r["w"], w_high, w_low))
+        d = dwell_statistics(is_high(r["w"], w_high, w_low))
         d["passes"] = bool(d["median_dwell_high"] is not None and d["median_dwell_low"] is not None
                            and d["median_dwell_high"] >= DWELL_MIN and d["median_dwell_low"] >= DWELL_MIN
                            and d["n_high_to_low"] >= MIN_SWITCHES and d["bounce_fraction"] < BOUNCE_MAX)
