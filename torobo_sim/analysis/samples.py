@@ -10,8 +10,6 @@ from torobo_sim.regime import NAMES as REGIMES, is_high
 SETTLE_STEPS = 5
 
 
-
-
 def run_regimes(run) -> np.ndarray:
     """(n,) bool: each step of a run (``analysis.inputs.Run``) high-w (``regime.is_high``)."""
     return is_high(run.log.steps["w"], run.w_high, run.w_low)
