@@ -54,3 +54,34 @@ def test_run_logs_true_and_seen_angles_under_a_stuck_sensor(tmp_path):
     assert np.all(s["q_obs"][20:, 0] == s["q_obs"][20, 0])
     assert np.ptp(s["q_true"][20:, 0]) > 0.05
     np.testing.assert_array_equal(s["q_obs"][:20], s["q_true"][:20])
+
+
+def test_bias_drift_grows_linearly_from_its_step():
+    from torobo_sim.robot.sensors import bias_drift
+
+    s = JointSensors(4, SensorParams(drift_joint=1, drift_rate=0.01, drift_from=20))
+    out = np.array([s.read(Q, t) - Q for t in range(60)])
+    assert np.all(out[:, [0, 2, 3]] == 0) and np.all(out[:21, 1] == 0)
+    np.testing.assert_allclose(out[20:, 1], 0.01 * 0.1 * np.arange(40), atol=1e-15)
+    assert bias_drift(30, 0.01, 20) == pytest.approx(0.01)
+
+
+def test_intermittent_failure_freezes_one_joint_in_bursts():
+    p = SensorParams(intermittent_joint=3, intermittent_rate=0.05, intermittent_steps=10)
+    s = JointSensors(5, p)
+    moving = [Q + 0.01 * t for t in range(2000)]
+    out = np.array([s.read(q, t) for t, q in enumerate(moving)])
+    frozen = np.r_[False, out[1:, 3] == out[:-1, 3]]
+    assert np.all(out[:, :3] == np.array(moving)[:, :3])
+    runs = np.diff(np.flatnonzero(np.diff(np.r_[0, frozen.astype(int), 0])))[::2]  # lengths of frozen bursts
+    assert len(runs) > 20 and set(runs) <= {9, 10, 19, 20, 29, 30}  # bursts of 10 steps (back to back when one follows)
+    assert 0.2 < frozen.mean() < 0.5
+
+
+def test_new_faults_leave_the_other_faults_draws_unchanged():
+    base = SensorParams(noise_std=0.02)
+    a = JointSensors(6, base)
+    b = JointSensors(6, base.replace(drift_joint=0, drift_rate=0.001))
+    for t in range(50):
+        qa, qb = a.read(Q, t), b.read(Q, t)
+        np.testing.assert_array_equal(qa[1:], qb[1:])

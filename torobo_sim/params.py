@@ -214,6 +214,12 @@ SENSOR_FIELDS = {
     "dropout": Field(float, default=0.0, low=0.0, high=1.0, high_open=True),  # P(a reading is lost, the last repeated)
     "stuck_joint": Field(int, default=None, low=0, high=3),                 # None: no joint stuck
     "stuck_from": Field(int, default=0, low=0, high=10**9),                 # the step it freezes from
+    "drift_joint": Field(int, default=None, low=0, high=3),                 # None: no bias drift
+    "drift_rate": Field(float, default=0.0, low=-1.0, high=1.0, unit="rad/s"),  # the bias's slope
+    "drift_from": Field(int, default=0, low=0, high=10**9),                 # the step the drift starts at
+    "intermittent_joint": Field(int, default=None, low=0, high=3),          # None: no intermittent failure
+    "intermittent_rate": Field(float, default=0.0, low=0.0, high=1.0, high_open=True),  # P(a failure starts) per step
+    "intermittent_steps": Field(int, default=20, low=1, high=100_000),      # how long each failure lasts
 }
 
 
@@ -229,10 +235,25 @@ class SensorParams(Section):
     dropout: float = _default(SENSOR_FIELDS, "dropout")
     stuck_joint: int | None = _default(SENSOR_FIELDS, "stuck_joint")
     stuck_from: int = _default(SENSOR_FIELDS, "stuck_from")
+    drift_joint: int | None = _default(SENSOR_FIELDS, "drift_joint")
+    drift_rate: float = _default(SENSOR_FIELDS, "drift_rate")
+    drift_from: int = _default(SENSOR_FIELDS, "drift_from")
+    intermittent_joint: int | None = _default(SENSOR_FIELDS, "intermittent_joint")
+    intermittent_rate: float = _default(SENSOR_FIELDS, "intermittent_rate")
+    intermittent_steps: int = _default(SENSOR_FIELDS, "intermittent_steps")
+
+    @property
+    def drifts(self) -> bool:
+        return self.drift_joint is not None and self.drift_rate != 0
+
+    @property
+    def intermittent(self) -> bool:
+        return self.intermittent_joint is not None and self.intermittent_rate > 0
 
     @property
     def ideal(self) -> bool:
-        return self.noise_std == 0 and self.dropout == 0 and self.stuck_joint is None
+        return (self.noise_std == 0 and self.dropout == 0 and self.stuck_joint is None and not self.drifts
+                and not self.intermittent)
 
 
 # The value sections of a task (and of ``--set SECTION.KEY=VALUE``), by name.
