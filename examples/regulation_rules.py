@@ -52,7 +52,8 @@ def main(argv=None):
     args = p.parse_args(argv)
     seeds = [int(s) for s in args.seeds.split(",")]
 
-    env = gymnasium.make(f"torobo_sim/MetaPrior-{args.task}-v0", max_steps=args.steps)
+    # action="log_w": the rules choose log w itself, so graded's continuous w is exact
+    env = gymnasium.make(f"torobo_sim/MetaPrior-{args.task}-v0", max_steps=args.steps, action="log_w")
     base = env.unwrapped
     results = {}
     print(f"{args.task}, model {Path(base.model).name}, {args.steps} steps, seeds {seeds}")

@@ -19,8 +19,8 @@ SWITCHY = {"regulation.thr_low": 0.01, "regulation.thr_high": 0.03, "regulation.
 
 @pytest.mark.parametrize("env_id", tg.env_ids())
 def test_check_env_passes(env_id):
-    env = gymnasium.make(env_id, max_steps=6)
-    check_env(env.unwrapped, skip_render_check=True)
+    env = gymnasium.make(env_id, max_steps=6, render_mode="rgb_array")  # its render check included
+    check_env(env.unwrapped)
     env.close()
 
 
@@ -76,13 +76,15 @@ def test_meta_prior_env_bad_input_is_one_line():
         tg.MetaPriorEnv("task1", max_steps=5, overrides={"regulation.thr_hgh": 0.1})
 
 
-@pytest.mark.parametrize("policy", ["adaptive", "graded"])
-def test_rule_through_the_api_equals_torobo_sim_run(tmp_path, policy):
+# adaptive through the default normalised action (exact at w_L, w_H); graded's continuous w
+# through action="log_w", log w itself.
+@pytest.mark.parametrize("policy, action", [("adaptive", "normalised"), ("graded", "log_w")])
+def test_rule_through_the_api_equals_torobo_sim_run(tmp_path, policy, action):
     from torobo_sim.cli import main
     from torobo_sim.logs.reader import read_run
 
     steps, seed = 40, 3
-    env = gymnasium.make("torobo_sim/MetaPrior-Task3-v0", max_steps=steps, overrides=SWITCHY)
+    env = gymnasium.make("torobo_sim/MetaPrior-Task3-v0", max_steps=steps, overrides=SWITCHY, action=action)
     rule = RegulatorRule(env, policy, seed=seed)
     obs, info = env.reset(seed=seed, options={"w0": rule.w0})
     rewards, done = [info["reward_row0"]], False
@@ -107,7 +109,7 @@ def test_rule_through_the_api_equals_torobo_sim_run(tmp_path, policy):
 
 
 def test_action_maps_to_w_exactly_at_the_bounds():
-    env = tg.MetaPriorEnv("task3", max_steps=4)
+    env = tg.MetaPriorEnv("task3", max_steps=4, action="log_w")
     obs, _ = env.reset(seed=0, options={"w0": "low"})
     assert obs[4] == 0.001
     obs, *_ = env.step(np.array([10.0]))  # beyond log w_H: clipped

@@ -8,10 +8,17 @@ Two levels (see docs/api.md, "Gymnasium"):
   (Box [-1, 1]^4). Observation: joint angles, velocities, excess torque, human force.
   Reward: -excess torque (N*m) unless ``reward_fn`` is given.
 - ``torobo_sim/MetaPrior-<Task>-v0`` (``MetaPriorEnv``): the same
-  world with the PV-RNN and its error regression inside. Action: log w of the next step, in
-  [log w_L, log w_H]. Observation: what the study's regulator sees (E_r, the newest step's
+  world with the PV-RNN and its error regression inside. Action: by default normalised,
+  Box [-1, 1] mapped affinely onto log w of the next step in [log w_L, log w_H]
+  (``action="log_w"``: log w itself). Observation: what the study's regulator sees (E_r, the newest step's
   reconstruction error, the raw KL per layer, the current w). Reward:
   -(excess torque) - lambda * prediction error, lambda = ``pred_error_weight`` (100 N*m).
+
+Both levels: ``dtype=np.float32`` for float32 spaces; ``render_mode`` "rgb_array" or "human"
+(the robot, the force arrows and, at the meta-prior level, the regime border; ``gym.render``);
+``metadata["render_fps"]`` 10, the network rate; the first environment of a process says
+"compiling kernels (once, about N s)" where numba's cache lacks them (``gym.kernels``).
+``model="pfsm_seed0"`` finds the shipped checkpoint from any folder (``resolve_model``).
 
     import gymnasium, torobo_sim.gym
     env = gymnasium.make(torobo_sim.gym.env_ids()[-1], max_steps=300)  # the last task's MetaPrior env
@@ -21,7 +28,7 @@ from __future__ import annotations
 
 import gymnasium
 
-from torobo_sim.gym.meta_prior_env import PRED_ERROR_WEIGHT, MetaPriorEnv, RegulatorRule  # noqa: F401
+from torobo_sim.gym.meta_prior_env import PRED_ERROR_WEIGHT, MetaPriorEnv, RegulatorRule, resolve_model  # noqa: F401
 from torobo_sim.gym.task_env import TaskEnv  # noqa: F401
 
 def env_ids() -> list[str]:

@@ -20,9 +20,9 @@ import numpy as np
 
 from torobo_sim.errors import UserError
 from torobo_sim.fileio import atomic_path, check_output_path
+from torobo_sim.robot.drawing import QUALITIES, FrameRenderer, border_width, draw_border, offscreen_renderer  # noqa: F401
 
 MAX_FPS = 120
-QUALITIES = ("fast", "full")  # fast: no shadows, no anti-aliasing; full: scene.xml's own settings
 PLOTS = (("w", "meta-prior w"), ("regulator_input", "E_r the regulator reads"), ("excess_torque", "excess torque (N*m)"))
 
 
@@ -95,23 +95,6 @@ def _pairs(s: dict, name: str, n: int) -> np.ndarray:
     return v.reshape(n, 2, 3) if v.shape == (n, 6) else np.zeros((n, 2, 3))
 
 
-def add_force_arrows(scene, hand_pos, force_vec, rgb) -> None:
-    """The human's force at each wrist as an arrow in the MuJoCo scene (FORCE_SCALE m per N,
-    as in the log's Foxglove arrows and the rerun replay)."""
-    import mujoco
-
-    from torobo_sim.logs.scene import FORCE_SCALE
-
-    for p, f in zip(hand_pos, force_vec):
-        if np.linalg.norm(f) < 1e-6 or scene.ngeom >= scene.maxgeom:
-            continue
-        g = scene.geoms[scene.ngeom]
-        mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_ARROW, np.zeros(3), np.zeros(3), np.eye(3).ravel(),
-                            np.array([*(c / 255 for c in rgb), 1.0], dtype=np.float32))
-        mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_ARROW, 0.012, p, p + FORCE_SCALE * f)
-        scene.ngeom += 1
-
-
 def frame_steps(n_steps: int, fps: float, network_hz: float) -> np.ndarray:
     """Row of each frame: frame k at time k / fps shows step floor(k * network_hz / fps);
     round(n_steps * fps / network_hz) frames."""
@@ -172,7 +155,7 @@ class OverlayPainter:
         self.ep, self.W, self.H = episode, width, height
         self.font = ImageFont.load_default(size=max(10, height // 40))
         self.small = ImageFont.load_default(size=max(9, height // 55))
-        self.border = max(4, height // 70)
+        self.border = border_width(height)
         self.strip_h = max(40, int(0.2 * height))
         self.panels = self._panels()
         self.strip = self._strip()
@@ -247,10 +230,8 @@ class OverlayPainter:
                     fill=(15, 15, 20, 160))
         for i, text in enumerate(lines):
             d.text((pad, pad + i * line_h), text, fill=(240, 240, 240, 255), font=self.font)
-        rgb = REGIME_RGB[ep.regime[row]]
-        b = self.border
-        d.rectangle([0, 0, self.W - 1, self.H - 1], outline=(*rgb, 255), width=b)
-        return np.asarray(self.Image.alpha_composite(img, layer).convert("RGB"))
+        out = np.array(self.Image.alpha_composite(img, layer).convert("RGB"))
+        return draw_border(out, REGIME_RGB[ep.regime[row]], self.border)
 
 
 def check_video_args(out, fps, width, height, force) -> Path:
@@ -278,23 +259,17 @@ def render_video(log, out, fps: float | None = None, camera: str = "arms", width
     import av
     import mujoco
 
+    from torobo_sim.logs.scene import FORCE_SCALE
     from torobo_sim.regime import RGB as REGIME_RGB
     from torobo_sim.robot import model as rm
 
     model = rm.load_model()
-    cameras = [model.camera(i).name for i in range(model.ncam)]
-    if camera not in cameras:
-        raise UserError(f"camera {camera!r}: no such camera in the scene (expected one of {', '.join(cameras)})")
-    model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
-    model.vis.global_.offheight = max(model.vis.global_.offheight, height)
-    if quality == "fast":
-        model.vis.quality.offsamples = 0
+    frames = FrameRenderer(model, width, height, camera, quality)  # checks the camera; one line without GL
     data = mujoco.MjData(model)
     poser = Poser(model, data, episode)
-    renderer = offscreen_renderer(model, height, width)
     painter = OverlayPainter(episode, width, height)
     rows = frame_steps(len(episode.steps), fps, episode.network_hz)
-    with atomic_path(out, suffix=".mp4") as tmp, renderer:  # fsynced and renamed when complete, else removed
+    with atomic_path(out, suffix=".mp4") as tmp, frames:  # fsynced and renamed when complete, else removed
         with av.open(str(tmp), mode="w", format="mp4") as container:
             stream = container.add_stream("libx264", rate=_rate(fps))
             stream.width, stream.height, stream.pix_fmt = width, height, "yuv420p"
@@ -303,12 +278,9 @@ def render_video(log, out, fps: float | None = None, camera: str = "arms", width
             for k, row in enumerate(rows):
                 if row != last:
                     poser.pose(int(row))
-                    renderer.update_scene(data, camera=camera)
-                    if quality == "fast":
-                        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
-                    add_force_arrows(renderer.scene, episode.hand_pos[row], episode.force_vec[row],
-                                     REGIME_RGB[episode.regime[row]])
-                    frame = painter.paint(renderer.render(), int(row))
+                    pixels = frames.render(data, episode.hand_pos[row], episode.force_vec[row],
+                                           REGIME_RGB[episode.regime[row]], FORCE_SCALE)
+                    frame = painter.paint(pixels, int(row))
                     last = row
                 for packet in stream.encode(av.VideoFrame.from_ndarray(frame, format="rgb24")):
                     container.mux(packet)
@@ -318,35 +290,6 @@ def render_video(log, out, fps: float | None = None, camera: str = "arms", width
                 container.mux(packet)
     return {"frames": len(rows), "fps": fps, "steps": len(episode.steps), "out": str(out),
             "source": "joint angles" if episode.joints is not None else "link poses (/tf)"}
-
-
-def offscreen_renderer(model, height: int, width: int):
-    """A ``mujoco.Renderer``, or one UserError line where the GL backend (MUJOCO_GL) cannot
-    open: an on-screen backend (glfw) without a display, no EGL/OSMesa library."""
-    import warnings
-
-    import mujoco
-
-    backend = os.environ.get("MUJOCO_GL", "")
-    try:
-        from mujoco.rendering.classic import gl_context
-
-        chosen = gl_context._MUJOCO_GL or "glfw"  # fixed when mujoco was first imported
-    except (ImportError, AttributeError):
-        chosen = backend
-    if chosen != (backend or "glfw"):
-        raise UserError(f"cannot render headless: mujoco was imported with MUJOCO_GL={chosen!r} before "
-                        f"MUJOCO_GL={backend!r} was set; set MUJOCO_GL before importing mujoco")
-    if backend == "glfw" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        raise UserError("cannot render headless with MUJOCO_GL=glfw: it needs a display (DISPLAY is not set); "
-                        "use MUJOCO_GL=egl or osmesa")
-    try:
-        with warnings.catch_warnings():  # glfw reports through warnings as well as the exception
-            warnings.simplefilter("ignore")
-            return mujoco.Renderer(model, height=height, width=width)
-    except Exception as e:  # noqa: BLE001 - no GL for this MUJOCO_GL: one line
-        raise UserError(f"cannot render headless with MUJOCO_GL={backend}: "
-                        f"{str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
 
 
 def _rate(fps: float):

@@ -21,7 +21,7 @@ def render_posture(out, width: int = 960, height: int = 720, camera: str = "arms
     from PIL import Image
 
     from torobo_sim.robot import model as rm
-    from torobo_sim.video.episode import offscreen_renderer
+    from torobo_sim.robot.drawing import offscreen_renderer
 
     if not (MIN_SIZE <= width <= MAX_SIZE and MIN_SIZE <= height <= MAX_SIZE):
         raise UserError(f"width {width}, height {height}: each must be {MIN_SIZE}..{MAX_SIZE}")
