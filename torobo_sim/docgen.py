@@ -21,7 +21,11 @@ Blocks:
   beside those of the code before the float32 kernel, ``docs/benchmarks/before-kernel/``, both
   from one run on one machine;
 - ``agreement-NAME``: the table of a ``torobo-sim compare ... --json docs/precision/NAME.json``
-  result (``analysis.agreement.table_lines``).
+  result (``analysis.agreement.table_lines``);
+- a study's block (its body starts with a ``<!-- study: {...} -->`` header,
+  ``analysis.blocks``): written by ``torobo-sim study NAME`` from its logs, never rewritten
+  here; ``--check`` lists it when its recorded task, model or policy hashes differ from the
+  current files, or its numerics version from the code's (``stale_study_blocks``).
 
 Imports neither torch nor mujoco (the CLI table is read from the command modules' source),
 except that the ``task-fields`` block imports the modules that hold the tables.
@@ -231,8 +235,13 @@ def render(name: str, bench_dir: Path = BENCH_DIR) -> str:
 
 
 def regenerate(text: str, where: str = "", bench_dir: Path = BENCH_DIR) -> str:
-    """``text`` with every generated block rewritten from its source."""
+    """``text`` with every generated block rewritten from its source (a study's block is
+    left as its study wrote it)."""
+    from torobo_sim.analysis.blocks import is_study_block
+
     def one(m):
+        if is_study_block(m.group("body")) or (not m.group("body").strip() and _study_of(m.group("name"))):
+            return m.group(0)  # a study's block, or its place before the study first ran
         try:
             body = render(m.group("name"), bench_dir)
         except UserError as e:
@@ -256,3 +265,35 @@ def regenerated(files=None, bench_dir: Path = BENCH_DIR) -> dict:
 def stale(files=None, bench_dir: Path = BENCH_DIR) -> list[str]:
     """The files whose generated blocks differ from their sources."""
     return [str(p) for p in regenerated(files, bench_dir)]
+
+
+def _study_of(block: str):
+    from torobo_sim.runner.study import block_owner
+
+    return block_owner(block)
+
+
+def pending_study_blocks(files=None) -> list[str]:
+    """One line per empty block that a study writes (its place, not yet generated)."""
+    out = []
+    for path in files or study_block_files():
+        if path.is_file():
+            for m in BLOCK.finditer(path.read_text(encoding="utf-8")):
+                owner = None if m.group("body").strip() else _study_of(m.group("name"))
+                if owner:
+                    out.append(f"{path}: block {m.group('name')} (study {owner}): not generated yet")
+    return out
+
+
+def study_block_files(root: Path = paths.ROOT) -> list[Path]:
+    """Where study blocks may stand: the doc files and analysis/REPRODUCTION.md."""
+    return [*doc_files(root), root / "analysis" / "REPRODUCTION.md"]
+
+
+def stale_study_blocks(files=None) -> list[str]:
+    """One line per study block whose recorded inputs or numerics version no longer match
+    (``analysis.blocks.stale_blocks``; task files from ``paths.tasks_dir()``)."""
+    from torobo_sim.analysis.blocks import stale_blocks
+
+    files = files or study_block_files()
+    return stale_blocks(files) + pending_study_blocks(files)

@@ -5,7 +5,8 @@ HELP = "regenerate the docs' tables (commands, log fields, benchmark figures) fr
 
 
 def configure(p):
-    p.add_argument("--check", action="store_true", help="change nothing; list stale files and exit 1 if any")
+    p.add_argument("--check", action="store_true", help="change nothing; list stale files and stale study blocks "
+                   "(inputs or numerics changed since the study ran) and exit 1 if any")
 
 
 def run(args):
@@ -16,7 +17,10 @@ def run(args):
         bad = docgen.stale()
         for path in bad:
             print(f"{path}: generated tables are out of date (run torobo-sim docs)")
-        return 1 if bad else 0
+        blocks = docgen.stale_study_blocks()
+        for line in blocks:
+            print(f"{line} (rerun its study: torobo-sim study NAME)")
+        return 1 if bad or blocks else 0
     for path, text in docgen.regenerated().items():
         write_text(path, text)
         print(f"updated {path}")

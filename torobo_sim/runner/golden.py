@@ -80,7 +80,7 @@ def read_golden(path=GOLDEN_FILE) -> dict:
     try:
         data = json.loads(path.read_text())
     except FileNotFoundError:
-        raise UserError(f"{path}: no golden file (python -m torobo_sim.runner.golden --write)") from None
+        raise UserError(f"{path}: no golden file (write_golden makes it: see torobo_sim.runner.golden)") from None
     except json.JSONDecodeError as e:
         raise UserError(f"{path}: not JSON ({e})") from None
     if not isinstance(data, dict) or not {"numerics_version", "fingerprint"} <= set(data):

@@ -117,7 +117,7 @@ def check_spec(spec: dict, where: str) -> dict:
     ``where`` and the key): tasks (files), models (paths), policies, seeds, steps, grid."""
     from torobo_sim.env.task import resolve_task
 
-    unknown = sorted(set(spec) - set(SPEC_KEYS))
+    unknown = sorted(set(spec) - set(SPEC_KEYS) - {"study"})  # a study file's [study] table: runner.study
     if unknown:
         raise UserError(f"{where}: unknown key {unknown[0]!r} (expected {', '.join(SPEC_KEYS)})")
     missing = [k for k in REQUIRED_KEYS if k not in spec]

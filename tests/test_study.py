@@ -1,0 +1,136 @@
+"""Studies as specs (runner.study): the shipped studies are valid sweep specs, a study runs on
+the sweep engine and resumes, its block records its inputs, and `docs --check` lists a block
+whose task file, model or numerics changed since its study ran (analysis.blocks)."""
+
+import hashlib
+import shutil
+from pathlib import Path
+
+import pytest
+
+from torobo_sim import docgen, paths
+from torobo_sim.analysis import blocks
+from torobo_sim.cli import main
+from torobo_sim.errors import UserError
+from torobo_sim.numerics import NUMERICS_VERSION
+from torobo_sim.runner import study as study_mod
+from torobo_sim.runner.sweep_spec import check_spec, read_spec
+
+SHIPPED = ("full", "sensor_faults", "graded", "task1_sensitivity", "float32", "learned_fronts")
+MODEL = paths.MODELS_DIR / "pfsm_seed0.pt"
+
+
+def _sha(path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def test_study_help_lists_the_studies(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["study", "--help"])
+    assert e.value.code == 0
+    out = capsys.readouterr().out
+    for name in SHIPPED:
+        assert f"  {name}: " in out, name
+
+
+def test_every_shipped_study_is_a_sweep_spec_with_its_target():
+    assert set(SHIPPED) <= set(study_mod.study_names())
+    for name in SHIPPED:
+        s = study_mod.load_study(name)
+        study_mod.check_study(s)  # every condition's spec, as torobo-sim sweep checks it
+        check_spec(read_spec(s.path), str(s.path))  # the file itself is a sweep spec ([study] aside)
+        assert (paths.ROOT / s.table["doc"]).parent.is_dir()
+
+
+def _tiny(folder: Path, doc: Path, **extra) -> Path:
+    lines = ['tasks = ["task1"]', f'models = ["{MODEL}"]', 'policies = ["adaptive"]', "seeds = [0, 1]", "steps = 30",
+             "", "[study]", 'description = "a tiny study"', 'compute = "analyze"', 'table = "sensor_faults"',
+             f'doc = "{doc}"', 'block = "tiny"'] + [f"{k} = {v}" for k, v in extra.items()]
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "tiny.toml").write_text("\n".join(lines) + "\n")
+    return folder
+
+
+def test_a_study_checks_its_block_before_any_run(tmp_path):
+    doc = tmp_path / "page.md"
+    doc.write_text("no markers here\n")
+    studies = _tiny(tmp_path / "studies", doc)
+    with pytest.raises(UserError, match="no generated block 'tiny'"):
+        study_mod.run_study("tiny", out=tmp_path / "out", folder=studies, progress=False)
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_tiny_study_writes_its_block_and_resumes(tmp_path, monkeypatch):
+    doc = tmp_path / "page.md"
+    doc.write_text("before\n<!-- generated: tiny -->\n<!-- end generated: tiny -->\nafter\n")
+    studies = _tiny(tmp_path / "studies", doc)
+    out = tmp_path / "out"
+    res = study_mod.run_study("tiny", out=out, folder=studies, max_parallel=2, progress=False)
+    assert res["runs"] == 2 and res["ran"] == 2
+    text = doc.read_text()
+    assert text.startswith("before\n") and text.endswith("after\n")
+    (path, name, info), = blocks.study_blocks([doc])
+    logs = sorted(out.glob("*.mcap"))
+    assert name == "tiny" and info["study"] == "tiny" and info["spec_sha256"] == _sha(studies / "tiny.toml")
+    assert info["numerics_version"] == NUMERICS_VERSION
+    assert info["tasks"] == {"task1.toml": _sha(paths.tasks_dir() / "task1.toml")}
+    assert info["models"] == {"models/pfsm_seed0.pt": _sha(MODEL)}
+    assert info["logs"] == {p.name: _sha(p) for p in logs} and len(logs) == 2
+    assert "| all runs |" in text and "| 2 |" in text  # the table, from the two logs
+    assert docgen.regenerate(text) == text  # `torobo-sim docs` leaves a study's block alone
+
+    logs[1].unlink()  # an interrupted study: one log missing
+    again = study_mod.run_study("tiny", out=out, folder=studies, max_parallel=2, progress=False)
+    assert again["runs"] == 2 and again["ran"] == 1  # only the missing run ran
+    assert logs[0].is_file() and logs[1].is_file()
+    assert blocks.stale_blocks([doc]) == []
+
+
+def _page_with_blocks(tmp_path) -> Path:
+    """Two study blocks recording the shipped task1 and task3 files and their models."""
+    page = tmp_path / "page.md"
+    parts = []
+    for task, model in (("task1", "pfsm_seed0"), ("task3", "task3_seed0")):
+        info = {"study": f"s_{task}", "spec_sha256": "0" * 64, "numerics_version": NUMERICS_VERSION,
+                "tasks": {f"{task}.toml": _sha(paths.TASKS_DIR / f"{task}.toml")},
+                "models": blocks.file_hashes([paths.MODELS_DIR / f"{model}.pt"]), "policies": {}, "logs": {}}
+        parts.append(blocks.study_block(f"b-{task}", info, "| a | table |\n"))
+    page.write_text("# page\n\n" + "\n\n".join(parts) + "\n")
+    return page
+
+
+def test_a_changed_regulation_value_in_a_copied_task_folder_marks_its_blocks_stale(tmp_path, monkeypatch):
+    page = _page_with_blocks(tmp_path)
+    tasks = tmp_path / "tasks"
+    shutil.copytree(paths.TASKS_DIR, tasks)
+    monkeypatch.setenv("TOROBO_SIM_TASKS", str(tasks))
+    assert blocks.stale_blocks([page]) == [] and docgen.stale_study_blocks([page]) == []
+    text = (tasks / "task1.toml").read_text()
+    assert "thr_high = 0.151\n" in text
+    (tasks / "task1.toml").write_text(text.replace("thr_high = 0.151\n", "thr_high = 0.152\n"))
+    stale = docgen.stale_study_blocks([page])
+    assert stale == [f"{page}: block b-task1 (study s_task1): task file {tasks / 'task1.toml'} changed"]
+
+
+def test_another_numerics_version_or_model_marks_blocks_stale(tmp_path):
+    page = _page_with_blocks(tmp_path)
+    stale = blocks.stale_blocks([page], numerics_version=NUMERICS_VERSION + 1)
+    assert len(stale) == 2 and all(f"numerics version {NUMERICS_VERSION} (the code has" in s for s in stale)
+    root = tmp_path / "root"
+    (root / "models").mkdir(parents=True)
+    (root / "models" / "pfsm_seed0.pt").write_bytes(b"another model")
+    (root / "models" / "task3_seed0.pt").write_bytes((paths.MODELS_DIR / "task3_seed0.pt").read_bytes())
+    assert blocks.stale_blocks([page], root=root) == [
+        f"{page}: block b-task1 (study s_task1): model models/pfsm_seed0.pt changed"]
+
+
+def test_a_studys_empty_block_is_kept_and_listed_as_not_generated(tmp_path):
+    page = tmp_path / "page.md"
+    page.write_text("x\n<!-- generated: sensor-faults -->\n<!-- end generated: sensor-faults -->\n")
+    assert docgen.regenerate(page.read_text()) == page.read_text()
+    assert docgen.pending_study_blocks([page]) == [
+        f"{page}: block sensor-faults (study sensor_faults): not generated yet"]
+
+
+def test_no_study_block_of_the_docs_is_stale():
+    assert docgen.stale_study_blocks() == [], "rerun the studies listed (torobo-sim study NAME)"
