@@ -64,6 +64,8 @@ def graded(results: dict, study) -> str:
                 L.append(f"| {SIGNATURE[m]} (`{m}`) | {fmt_ci(c[ADAPTIVE], 3)} | {fmt_ci(c['graded'], 3)} | "
                          f"{fmt_ci(c['diff_adaptive_minus_other'], 3)} |")
             L.append("")
+    if len(L) == 2:
+        L.append("No task has both adaptive and graded runs.")
     return "\n".join(L).rstrip("\n") + "\n"
 
 
@@ -73,6 +75,8 @@ def fronts(results: dict, study) -> str:
     for _cname, res in results.items():
         for task, front in sorted(res.get("fronts", {}).items()):
             L += [f"**{task}**", ""] + front_lines(task, front) + [""]
+    if len(L) == 2:
+        L.append("No task has runs of several policies to set against each other.")
     return "\n".join(L).rstrip("\n") + "\n"
 
 
@@ -84,6 +88,7 @@ def sweep_block(res: dict, study, figure: Path | None, doc: Path) -> str:
     from torobo_sim.analysis.sweep import render
 
     body = render(res).split("\n", 2)[2]  # without the title naming the run folder
+    body = "\n".join(f"**{line[3:]}**" if line.startswith("## ") else line for line in body.splitlines())
     L = [_made_by(study), "", body.strip("\n"), ""]
     if figure is not None:
         L += [f"![{study.name}]({Path(_relative(figure, doc.parent)).as_posix()})", ""]
