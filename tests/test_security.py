@@ -2,6 +2,7 @@
 on the network, no result destroyed. Each case: exit code 2, one line, no marker file, the
 folder as it was."""
 
+import contextlib
 import hashlib
 import os
 import pickle
@@ -167,6 +168,46 @@ def test_a_local_sweep_listens_on_loopback_only(tmp_path):
     assert any("raylet" in n or "gcs" in n for n in names), names  # the poll saw Ray's own processes
     exposed = {addr: name for addr, name in seen.items() if not _is_loopback(addr[0])}
     assert not exposed, f"listening beyond loopback: {exposed}"
+
+
+def test_a_sigkilled_sweep_leaves_no_ray_process_behind(tmp_path):
+    """SIGKILL to the driver while its runs are under way: every process of its Ray (GCS,
+    raylet, agents, workers; noted while the driver lived) is gone soon after."""
+    import signal
+
+    import psutil
+
+    proc = _sweep(_spec(tmp_path, 1000), tmp_path / "out")
+    seen, deadline = {}, time.monotonic() + 120  # pid -> (process, name), noted while the driver lives
+
+    def note():
+        for p in psutil.Process(proc.pid).children(recursive=True):
+            with contextlib.suppress(psutil.Error):
+                seen[p.pid] = (seen.get(p.pid, (p,))[0], p.name())  # the name as it is now (workers rename)
+
+    while time.monotonic() < deadline and not any("StopSignal" in name for _, name in seen.values()):
+        note()  # until Ray is up and the sweep's actor started
+        time.sleep(0.2)
+    for _ in range(10):  # a run under way
+        time.sleep(0.2)
+        note()
+    assert proc.poll() is None, "the sweep ended before it could be killed"
+    proc.kill()
+    proc.communicate()
+    assert any("raylet" in name for _, name in seen.values()), seen
+    deadline = time.monotonic() + 30  # Ray's agents alone outlived the driver by minutes
+
+    def running():
+        return [(p, name) for p, name in seen.values() if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
+
+    alive = running()
+    while alive and time.monotonic() < deadline:
+        time.sleep(0.5)
+        alive = running()
+    for p, _ in alive:  # (cleanup only; the assertion fails the test)
+        with contextlib.suppress(psutil.Error):
+            p.kill()
+    assert not alive, [name for _, name in alive]
 
 
 SPEC_MISTAKE = """

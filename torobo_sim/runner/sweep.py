@@ -236,6 +236,8 @@ def start_local_ray(num_cpus: int, **options) -> None:
     os.environ[RAY_CLUSTER_SWITCH] = "0"
     ray_constants.ENABLE_RAY_CLUSTER = False
     options = {"log_to_driver": False, "logging_level": "ERROR", **options}
+    before = _children(os.getpid())
+    reaper = start_reaper(before)  # a SIGKILLed driver leaves no Ray process behind
     try:
         ray.init(address="local", num_cpus=num_cpus, include_dashboard=False, _node_ip_address=LOOPBACK, **options)
     finally:
@@ -244,6 +246,99 @@ def start_local_ray(num_cpus: int, **options) -> None:
             os.environ.pop(RAY_CLUSTER_SWITCH, None)
         else:
             os.environ[RAY_CLUSTER_SWITCH] = env_before
+        started = _children(os.getpid()) - before - ({reaper.pid} if reaper is not None else set())
+        _tell_reaper(reaper, sorted(started))
+
+
+# A watcher of a local Ray's processes (``start_reaper``), started just before ``ray.init``:
+# until the driver sends it the pids that ``ray.init`` started (one line on its stdin) it
+# adopts every new child of the driver, then only those; while the driver lives it notes
+# every process under them; when the driver dies without shutting Ray down (SIGKILL) it
+# kills them (Ray's agents otherwise outlive it by minutes); when they are all gone
+# (ray.shutdown) it exits. Standard library only.
+REAPER = r"""
+import os, select, signal, sys, time
+driver, before = int(sys.argv[1]), {int(p) for p in sys.argv[2:]}
+def table():
+    t = {}
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    fields = f.read().rsplit(")", 1)[1].split()
+                t[int(d)] = (int(fields[1]), fields[19])  # ppid, start time
+            except (OSError, IndexError, ValueError):
+                pass
+    return t
+def tree(t, tracked):
+    out = {p: t[p][1] for p in tracked if p in t and t[p][1] == tracked[p]}
+    grew = True
+    while grew:
+        grew = False
+        for p, (ppid, start) in t.items():
+            if ppid in out and p not in out and p != os.getpid():
+                out[p], grew = start, True
+    return out
+tracked, adopting = {}, True
+while True:
+    t = table()
+    if os.getppid() != driver:  # the driver died: end what it started
+        for p, start in tracked.items():
+            if p in t and t[p][1] == start:
+                try:
+                    os.kill(p, signal.SIGKILL)
+                except OSError:
+                    pass
+        break
+    if adopting:
+        tracked.update({p: v[1] for p, v in t.items() if v[0] == driver and p not in before and p != os.getpid()})
+        if select.select([sys.stdin], [], [], 0)[0]:
+            line, adopting = sys.stdin.readline(), False
+            if line:  # the pids ray.init started (at EOF, the driver is gone: keep what was adopted)
+                roots = {int(p) for p in line.split()}
+                tracked = {p: v for p, v in tracked.items() if p in roots}
+                tracked.update({p: t[p][1] for p in roots if p in t})
+    tracked = tree(t, tracked)
+    if not adopting and not tracked:
+        break
+    time.sleep(0.3)
+"""
+
+
+def _children(pid: int) -> set[int]:
+    """The pids whose parent is ``pid`` (from /proc; empty where there is none)."""
+    out = set()
+    with contextlib.suppress(OSError):
+        for d in os.listdir("/proc"):
+            if d.isdigit():
+                with contextlib.suppress(OSError, IndexError, ValueError):
+                    with open(f"/proc/{d}/stat") as f:
+                        if int(f.read().rsplit(")", 1)[1].split()[1]) == pid:
+                            out.add(int(d))
+    return out
+
+
+def start_reaper(before: set[int]):
+    """Start ``REAPER`` for the processes this driver starts from now on (``before``: its
+    children already there); returns its stdin, on which the caller writes the pids that
+    ``ray.init`` started (or None where there is no /proc). Its own session: a terminal's
+    Ctrl-C does not reach it."""
+    import subprocess
+
+    if not os.path.isdir("/proc"):
+        return None
+    proc = subprocess.Popen([sys.executable, "-c", REAPER, str(os.getpid()), *map(str, sorted(before))],
+                            stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True, close_fds=True, text=True)
+    return proc
+
+
+def _tell_reaper(reaper, pids) -> None:
+    if reaper is None:
+        return
+    with contextlib.suppress(OSError, ValueError):
+        reaper.stdin.write(" ".join(map(str, pids)) + "\n")
+        reaper.stdin.close()
 
 
 def check_listening(address: str, timeout_s: float = 5.0) -> None:
