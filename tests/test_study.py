@@ -33,7 +33,8 @@ def test_study_help_lists_the_studies(capsys):
         assert f"  {name}: " in out, name
 
 
-def test_every_shipped_study_is_a_sweep_spec_with_its_target():
+def test_every_shipped_study_is_a_sweep_spec_with_its_target(monkeypatch):
+    monkeypatch.chdir(paths.ROOT)  # a plain sweep spec's paths are taken from the current folder
     assert set(SHIPPED) <= set(study_mod.study_names())
     for name in SHIPPED:
         s = study_mod.load_study(name)
@@ -84,6 +85,33 @@ def test_a_tiny_study_writes_its_block_and_resumes(tmp_path, monkeypatch):
     assert again["runs"] == 2 and again["ran"] == 1  # only the missing run ran
     assert logs[0].is_file() and logs[1].is_file()
     assert blocks.stale_blocks([doc]) == []
+
+
+def test_the_full_studys_output_is_reproduction_md_as_one_block(tmp_path):
+    """compute = "reproduce": the whole REPRODUCTION.md is the study's block (synthetic logs
+    stand in for the sweep's, through the same plans)."""
+    from types import SimpleNamespace
+
+    from torobo_sim.analysis import synthetic
+    from conftest import STUDY
+
+    logs = synthetic.write_experiment(tmp_path / "out", tasks=(STUDY["task1"],), steps=300)
+    (tmp_path / "analysis").mkdir()
+    doc = tmp_path / "analysis" / "REPRODUCTION.md"
+    (tmp_path / "studies").mkdir()
+    (tmp_path / "studies" / "full.toml").write_text(
+        'tasks = ["task1"]\nmodels = "models/pfsm_seed*.pt"\npolicies = ["adaptive"]\nseeds = [0]\n'
+        f'[study]\ncompute = "reproduce"\ndoc = "{doc}"\nblock = "reproduction"\n')
+    s = study_mod.load_study("full", tmp_path / "studies")
+    runs = [SimpleNamespace(task="task1", task_file=paths.TASKS_DIR / "task1.toml", model=MODEL, policy="adaptive",
+                            out=p) for p in logs]
+    written, _figure = study_mod.compute_and_write(s, tmp_path / "out", [("", SimpleNamespace(runs=runs))])
+    assert written == [f"{doc}#reproduction"]
+    text = doc.read_text()
+    assert text.startswith("<!-- generated: reproduction -->\n<!-- study: {")
+    assert text.rstrip().endswith("<!-- end generated: reproduction -->") and "# Reproduction of the study's signature" in text
+    (_p, _n, info), = blocks.study_blocks([doc])
+    assert info["logs"] == {p.name: _sha(p) for p in logs} and blocks.stale_blocks([doc]) == []
 
 
 def _page_with_blocks(tmp_path) -> Path:
