@@ -6,18 +6,9 @@
 import argparse
 
 import numpy as np
-import pyarrow as pa
 import pyarrow.compute as pc
 
 import torobo_sim
-
-
-def to_table(log) -> pa.Table:
-    """The per-step channel as a pyarrow Table: scalars as columns, vectors as lists."""
-    columns = {}
-    for name, values in log.steps.items():
-        columns[name] = pa.array(values.tolist()) if values.ndim > 1 else pa.array(values)
-    return pa.table(columns)
 
 
 def main(argv=None):
@@ -38,17 +29,17 @@ def main(argv=None):
         value = s["excess_torque"][mask].mean() if mask.any() else float("nan")
         print(f"  interaction, {label}: {mask.sum()} steps, mean excess torque {value:.2f} N*m")
 
-    # pyarrow: the same columns as a table
-    table = to_table(log)
+    # pyarrow: the same columns as a table (vectors as fixed-size lists), the run record in its metadata
+    table = log.to_arrow()
     print(f"pyarrow table: {table.num_rows} rows x {table.num_columns} columns; "
           f"max human force {pc.max(table['human_force']).as_py():.1f} N")
     print("latent states:", {k: v.shape for k, v in log.states.items()})
-    try:
-        import pandas  # noqa: F401  (not a dependency of torobo_sim)
-    except ImportError:
-        print("pandas is not installed; table.to_pandas() would give a DataFrame")
+    try:  # pandas is not a dependency of torobo_sim: without it, to_pandas() says so in one line
+        frame = log.to_pandas()
+    except torobo_sim.UserError as e:
+        print(e)
     else:
-        print(table.to_pandas()[["step", "phase", "w", "recon_error_avg", "excess_torque"]].describe())
+        print(frame[["step", "phase", "w", "recon_error_avg", "excess_torque"]].describe())
     return table
 
 

@@ -168,10 +168,11 @@ ALLOWED = {
     "video": {"logs", "robot"},
     "runner": {"motion", "robot", "human", "env", "pvrnn", "logs", "live", "analysis"},
     "gym": {"motion", "robot", "human", "env", "pvrnn", "logs", "live", "analysis", "runner"},
+    "export": {"logs", "robot", "video"},  # logs to LeRobot / ROS 2 (the videos by the video renderer)
     "bench": {"motion", "robot", "human", "env", "pvrnn", "logs", "live", "analysis", "runner", "gym", "replay",
               "video"},
     "cli": {"motion", "robot", "human", "env", "pvrnn", "logs", "live", "analysis", "runner", "gym", "replay",
-            "video", "bench"},
+            "video", "bench", "export"},
 }
 
 

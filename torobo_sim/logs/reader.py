@@ -35,6 +35,20 @@ class RunLog:
     def __len__(self) -> int:
         return len(self.steps["step"])
 
+    def to_arrow(self):
+        """The per-step channel as a pyarrow Table, one row per step, the run record (JSON
+        text) in the schema's metadata (``logs.table.steps_table``)."""
+        from torobo_sim.logs.table import steps_table
+
+        return steps_table(self.steps, {k: str(v) for k, v in self.metadata.get(schema.RUN_METADATA, {}).items()})
+
+    def to_pandas(self):
+        """The per-step channel as a pandas DataFrame (``logs.table.steps_dataframe``); one
+        UserError line where pandas is not installed."""
+        from torobo_sim.logs.table import steps_dataframe
+
+        return steps_dataframe(self.steps, self.path)
+
 
 def logged_geoms(metadata: dict) -> list[dict]:
     """The list of geoms of a log (``geometry`` record, key ``geoms``); [] if absent."""
