@@ -13,7 +13,7 @@ import torobo_sim.gym  # noqa: F401
 from torobo_sim.errors import UserError
 from torobo_sim.gym.render import RENDER_FPS
 from torobo_sim.regime import RGB as REGIME_RGB
-from torobo_sim.robot.drawing import FORCE_RGB, border_width, project
+from torobo_sim.robot.drawing import FORCE_RGB, arrow_length, border_width, project
 
 CONTACT_STEP = 106  # Task 1: free for 100 steps, then the human pulls (over 100 N here)
 
@@ -26,12 +26,12 @@ def _run(env, steps, action):
 
 
 def _arrow_pixels(base, sim, obs, width, height):
-    """Pixels (row, col) on each wrist's arrow, 0.1..0.3 m from the wrist along the force."""
+    """Pixels (row, col) on each wrist's arrow: 30..90 % of its drawn length along the force."""
     model, data = sim.physics.model.ptr, sim.physics.data.ptr
     out = []
     for p, f in zip(obs.hand_pos, obs.human_force_vec):
-        u = f / np.linalg.norm(f)
-        pts = [project(model, data, "arms", p + d * u, width, height) for d in np.linspace(0.1, 0.3, 9)]
+        u, length = f / np.linalg.norm(f), arrow_length(np.linalg.norm(f))
+        pts = [project(model, data, "arms", p + d * length * u, width, height) for d in np.linspace(0.3, 0.9, 13)]
         out.append([(int(round(r)), int(round(c))) for c, r in pts if 0 <= r < height and 0 <= c < width])
     return out
 

@@ -126,3 +126,70 @@ def test_no_display_for_the_gl_backend_is_one_line(run_log, tmp_path):
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
     assert "cannot render headless with MUJOCO_GL=glfw" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert not list(Path(tmp_path).iterdir())
+
+
+def test_force_arrows_up_to_150_n_stay_inside_the_frame(run_log):
+    """Issue 25: arrows left the frame at 140 N and hid in the forearm at 30 N. Every 150 N
+    arrow, in any axis direction from either wrist at any step of the log (Task 3: the arms
+    raised), ends inside the arms camera's frame above the plot strip (the bottom 20 %);
+    every force shows at least ARROW_BASE beyond the wrist."""
+    import mujoco
+
+    from torobo_sim.logs.reader import read_run
+    from torobo_sim.robot import drawing
+    from torobo_sim.robot import model as rm
+
+    assert drawing.arrow_length(1e-3) == pytest.approx(drawing.ARROW_BASE, abs=1e-5) and drawing.ARROW_BASE >= 0.1
+    assert drawing.arrow_length(150.0) == drawing.arrow_length(400.0) == pytest.approx(0.33)
+    assert "150 N" in drawing.legend_text()
+    model = rm.load_model()
+    data = mujoco.MjData(model)
+    data.qpos[:] = rm.hold_posture(model)
+    mujoco.mj_forward(model, data)
+    hands = read_run(run_log).steps["hand_pos"].reshape(-1, 2, 3)
+    width, height = 960, 720
+    directions = np.vstack([np.eye(3), -np.eye(3)])
+    for p in hands.reshape(-1, 3):
+        for u in directions:
+            c, r = drawing.project(model, data, "arms", p + drawing.arrow_length(150.0) * u, width, height)
+            assert 0 <= c < width and 0 <= r < 0.8 * height, (p, u, c, r)
+
+
+def test_strip_plots_have_y_ticks(run_log):
+    from torobo_sim.video.episode import PLOTS, OverlayPainter, load_episode
+
+    painter = OverlayPainter(load_episode(run_log), 640, 480)
+    assert painter.ticks("w") == [(0.001, "0.001"), (1.0, "1")]
+    top_torque = float(np.nanmax(painter.ep.series["excess_torque"]))
+    assert painter.ticks("excess_torque") == [(0.0, "0"), (top_torque, f"{top_torque:.3g}")]
+    assert [v for v, _ in painter.ticks("regulator_input")][1:3] == [painter.ep.regulation["thr_low"],
+                                                                      painter.ep.regulation["thr_high"]]
+    strip = np.asarray(painter.strip)
+    top, bottom = painter._plot_rows
+    h = painter.small.size
+    for (key, _), (x0, _) in zip(PLOTS, painter.panels):  # light label pixels at the top and bottom ticks
+        for y0 in (top + 1, bottom - h - 1):
+            box = strip[y0:y0 + h, x0 + 7:x0 + 7 + 3 * h, :3]
+            assert (box.min(axis=-1) > 150).any(), (key, y0)
+
+
+def test_a_drawn_arrow_is_as_long_as_arrow_length():
+    """The arrow's pixels reach the projection of its tip, arrow_length(|F|) from the wrist
+    (MuJoCo draws a connector arrow to half its from-to distance: MJ_ARROW_DRAWN)."""
+    import mujoco
+
+    from torobo_sim.robot import drawing
+    from torobo_sim.robot import model as rm
+
+    model = rm.load_model()
+    data = mujoco.MjData(model)
+    data.qpos[:] = rm.hold_posture(model)
+    mujoco.mj_forward(model, data)
+    p, up = np.array([0.6, 0.0, 1.2]), np.array([0.0, 0.0, 1.0])
+    with drawing.FrameRenderer(model, 480, 360) as frames:
+        img = frames.render(data, [p], [100.0 * up]).astype(int)
+    rows = np.nonzero(np.all(np.abs(img - np.array(drawing.FORCE_RGB)) <= 60, axis=-1))[0]
+    _, r0 = drawing.project(model, data, "arms", p, 480, 360)
+    _, r1 = drawing.project(model, data, "arms", p + drawing.arrow_length(100.0) * up, 480, 360)
+    drawn = (rows.max() - rows.min()) / (r0 - r1)
+    assert 0.85 < drawn < 1.1, drawn

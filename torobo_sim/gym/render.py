@@ -79,14 +79,13 @@ class EnvView:
         self._window = None
 
     def frame(self, sim, obs, regime_rgb=None) -> np.ndarray:
-        from torobo_sim.logs.scene import FORCE_SCALE
         from torobo_sim.robot.drawing import FORCE_RGB, FrameRenderer, border_width, draw_border
 
         model, data = sim.physics.model.ptr, sim.physics.data.ptr
         if self._frames is None:
             self._frames = FrameRenderer(model, self.width, self.height, self.camera)
         pixels = self._frames.render(data, obs.hand_pos, obs.human_force_vec,
-                                     FORCE_RGB if regime_rgb is None else regime_rgb, FORCE_SCALE)
+                                     FORCE_RGB if regime_rgb is None else regime_rgb)
         if regime_rgb is not None:
             pixels = draw_border(pixels, regime_rgb, border_width(self.height))
         return pixels

@@ -18,7 +18,16 @@ import numpy as np
 from torobo_sim.errors import UserError
 
 QUALITIES = ("fast", "full")  # fast: no shadows, no anti-aliasing; full: scene.xml's own settings
-ARROW_RADIUS = 0.012  # m
+ARROW_RADIUS = 0.015  # m
+# Force arrows: every force shows ARROW_BASE beyond the wrist (so 30 N does not hide in the
+# forearm), then ARROW_PER_N per N up to FORCE_MAX, so that 0-150 N stays inside the frame
+# of the arms camera (tests/test_video.py); stronger forces are drawn at FORCE_MAX's length.
+ARROW_BASE = 0.12  # m
+ARROW_PER_N = 0.0014  # m per N
+FORCE_MAX = 150.0  # N
+# MuJoCo (4.0.1) draws a connector arrow (mjv_connector) to half of its from-to distance; the
+# connector is given 1 / MJ_ARROW_DRAWN of the length wanted (tests/test_video.py measures it).
+MJ_ARROW_DRAWN = 0.5
 # The arrows' colour where no regime colours them (the robot-level environments): tab:red.
 FORCE_RGB = (214, 39, 40)
 
@@ -36,20 +45,36 @@ def draw_border(pixels: np.ndarray, rgb, width: int) -> np.ndarray:
     return pixels
 
 
-def add_force_arrows(scene, hand_pos, force_vec, rgb, scale: float) -> int:
+def arrow_length(force: float) -> float:
+    """The drawn length (m) of a force of magnitude F (N):
+
+        L(F) = ARROW_BASE + ARROW_PER_N * min(F, FORCE_MAX)
+    """
+    return ARROW_BASE + ARROW_PER_N * min(float(force), FORCE_MAX)
+
+
+def legend_text() -> str:
+    """What the arrows' length means, for a legend."""
+    return (f"arrows: {100 * ARROW_BASE:.0f} cm + {1000 * ARROW_PER_N:g} mm/N "
+            f"(150 N = {100 * arrow_length(150.0):g} cm, capped at {FORCE_MAX:g} N)")
+
+
+def add_force_arrows(scene, hand_pos, force_vec, rgb) -> int:
     """The human's force at each wrist (``force_vec`` (2, 3) N, world, acting at ``hand_pos``
-    (2, 3) m) as an arrow ``scale`` m per N long in the MuJoCo scene, coloured ``rgb``.
-    Returns the arrows added."""
+    (2, 3) m) as an arrow along it, ``arrow_length(|F|)`` long, in the MuJoCo scene, coloured
+    ``rgb``. Returns the arrows added."""
     import mujoco
 
     added = 0
     for p, f in zip(np.asarray(hand_pos, float), np.asarray(force_vec, float)):
-        if np.linalg.norm(f) < 1e-6 or scene.ngeom >= scene.maxgeom:
+        magnitude = float(np.linalg.norm(f))
+        if magnitude < 1e-6 or scene.ngeom >= scene.maxgeom:
             continue
         g = scene.geoms[scene.ngeom]
         mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_ARROW, np.zeros(3), np.zeros(3), np.eye(3).ravel(),
                             np.array([*(c / 255 for c in rgb), 1.0], dtype=np.float32))
-        mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_ARROW, ARROW_RADIUS, p, p + scale * f)
+        reach = arrow_length(magnitude) / MJ_ARROW_DRAWN
+        mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_ARROW, ARROW_RADIUS, p, p + reach * f / magnitude)
         scene.ngeom += 1
         added += 1
     return added
@@ -75,7 +100,7 @@ class FrameRenderer:
         self.model, self.width, self.height, self.camera, self.quality = model, width, height, camera, quality
         self.renderer = offscreen_renderer(model, height, width)
 
-    def render(self, data, hand_pos=None, force_vec=None, arrow_rgb=FORCE_RGB, scale: float = 0.01) -> np.ndarray:
+    def render(self, data, hand_pos=None, force_vec=None, arrow_rgb=FORCE_RGB) -> np.ndarray:
         import mujoco
 
         r = self.renderer
@@ -83,7 +108,7 @@ class FrameRenderer:
         if self.quality == "fast":
             r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
         if hand_pos is not None and force_vec is not None:
-            add_force_arrows(r.scene, hand_pos, force_vec, arrow_rgb, scale)
+            add_force_arrows(r.scene, hand_pos, force_vec, arrow_rgb)
         return r.render()
 
     def close(self) -> None:

@@ -20,7 +20,8 @@ import numpy as np
 
 from torobo_sim.errors import UserError
 from torobo_sim.fileio import atomic_path, check_output_path
-from torobo_sim.robot.drawing import QUALITIES, FrameRenderer, border_width, draw_border, offscreen_renderer  # noqa: F401
+from torobo_sim.robot.drawing import (QUALITIES, FrameRenderer, border_width, draw_border, legend_text,  # noqa: F401
+                                      offscreen_renderer)
 
 MAX_FPS = 120
 PLOTS = (("w", "meta-prior w"), ("regulator_input", "E_r the regulator reads"), ("excess_torque", "excess torque (N*m)"))
@@ -175,12 +176,46 @@ class OverlayPainter:
             lo, hi = math.log(float(reg.get("w_low", v.min()))), math.log(float(reg.get("w_high", v.max())))
             u = (np.log(np.maximum(v, 1e-12)) - lo) / max(hi - lo, 1e-12)
         else:
-            full = self.ep.series[key]
-            top_value = max(float(np.nanmax(full)) if full.size else 1.0, 1e-9)
-            if key == "regulator_input":
-                top_value = max(top_value, 1.2 * float(reg.get("thr_high", 0.0)))
-            u = v / top_value
+            u = v / self._top_value(key)
         return bottom - np.clip(u, 0, 1) * (bottom - top)
+
+    def _top_value(self, key) -> float:
+        """The value at the top of a linear plot: the series' maximum (E_r: at least 1.2 Thr_H)."""
+        full = self.ep.series[key]
+        top_value = max(float(np.nanmax(full)) if full.size else 1.0, 1e-9)
+        if key == "regulator_input":
+            top_value = max(top_value, 1.2 * float(self.ep.regulation.get("thr_high", 0.0)))
+        return top_value
+
+    def ticks(self, key) -> list[tuple[float, str]]:
+        """(value, label) of a plot's y ticks: its bottom and top (w: w_L and w_H; the others:
+        0 and the top value), E_r's thresholds between."""
+        reg = self.ep.regulation
+        if key == "w":
+            v = self.ep.series["w"]
+            lo, hi = float(reg.get("w_low", np.min(v))), float(reg.get("w_high", np.max(v)))
+            return [(lo, f"{lo:g}"), (hi, f"{hi:g}")]
+        out = [(0.0, "0"), (self._top_value(key), f"{self._top_value(key):.3g}")]
+        if key == "regulator_input":
+            out[1:1] = [(float(reg[t]), f"{float(reg[t]):.3g}") for t in ("thr_low", "thr_high") if t in reg]
+        return out
+
+    def _draw_ticks(self, d, key, x0, top, bottom) -> None:
+        """Tick marks on the plot's left edge, their labels just inside it (on a dark box); a
+        label that would overlap one already drawn keeps its mark only (bottom and top first)."""
+        h = self.small.size
+        ticks = self.ticks(key)
+        drawn = []
+        for value, label in ticks[:1] + ticks[-1:] + ticks[1:-1]:
+            y = float(self._y(key, [value], top, bottom)[0])
+            d.line([x0, y, x0 + 4, y], fill=(200, 200, 200, 255))
+            ty = min(max(y - h / 2, top + 1), bottom - h - 1)
+            if any(abs(ty - other) < h + 1 for other in drawn):
+                continue
+            drawn.append(ty)
+            w = d.textlength(label, font=self.small)
+            d.rectangle([x0 + 6, ty, x0 + 8 + w, ty + h], fill=(15, 15, 20, 200))
+            d.text((x0 + 7, ty), label, fill=(200, 200, 200, 255), font=self.small)
 
     def _strip(self):
         img = self.Image.new("RGBA", (self.W, self.strip_h), (0, 0, 0, 0))
@@ -202,6 +237,7 @@ class OverlayPainter:
 
             for i in range(1, n):
                 d.line([xs[i - 1], ys[i - 1], xs[i], ys[i]], fill=(*REGIME_RGB[self.ep.regime[i]], 255), width=2)
+            self._draw_ticks(d, key, x0, top, bottom)
         self._plot_rows = (top, bottom)
         return img
 
@@ -222,7 +258,8 @@ class OverlayPainter:
         lines = [ep.title, f"step {int(ep.steps[row])}   t = {ep.times[row]:.1f} s",
                  f"w = {s['w'][row]:.3g}  ({ep.regime[row]}-w regime)",
                  f"E_r = {s['recon_error_avg'][row]:.4f}  (regulator reads {s['regulator_input'][row]:.4f})",
-                 f"excess torque = {s['excess_torque'][row]:.2f} N*m", f"human force = {s['human_force'][row]:.1f} N"]
+                 f"excess torque = {s['excess_torque'][row]:.2f} N*m", f"human force = {s['human_force'][row]:.1f} N",
+                 legend_text()]
         pad = self.border + 6
         line_h = self.font.size + 4
         width = max(d.textlength(text, font=self.font) for text in lines)
@@ -259,7 +296,6 @@ def render_video(log, out, fps: float | None = None, camera: str = "arms", width
     import av
     import mujoco
 
-    from torobo_sim.logs.scene import FORCE_SCALE
     from torobo_sim.regime import RGB as REGIME_RGB
     from torobo_sim.robot import model as rm
 
@@ -279,7 +315,7 @@ def render_video(log, out, fps: float | None = None, camera: str = "arms", width
                 if row != last:
                     poser.pose(int(row))
                     pixels = frames.render(data, episode.hand_pos[row], episode.force_vec[row],
-                                           REGIME_RGB[episode.regime[row]], FORCE_SCALE)
+                                           REGIME_RGB[episode.regime[row]])
                     frame = painter.paint(pixels, int(row))
                     last = row
                 for packet in stream.encode(av.VideoFrame.from_ndarray(frame, format="rgb24")):
