@@ -247,6 +247,9 @@ CASES = [
     ("analyze-out-exists", ["analyze", "{d}/logs", "--out", "{d}/an"], 2, "exists"),
     # compare
     ("compare-missing", ["compare", "{d}/logs", "{d}/missing"], 2, "missing: no such log file or folder"),
+    ("study-unknown", ["study", "nosuch"], 2, "study 'nosuch': no such study"),
+    ("export-missing", ["export", "{d}/missing", "--format", "lerobot", "--out", "{d}/exported"], 2,
+     "missing: no such log file or folder"),
     ("compare-bit-flip", ["compare", "{d}/logs", "{d}/flipped.mcap"], 2, "fails its checksum"),
     ("compare-no-partner", ["compare", "{d}/logs", "{d}/other_logs"], 2, "without a partner in the other set"),
     ("compare-json-exists", ["compare", "{d}/logs", "{d}/logs", "--json", "{d}/exists.json"], 2, "exists.json: output file exists"),

@@ -11,7 +11,7 @@ from torobo_sim.pvrnn.fast import FastWindow, optimise_batch
 from torobo_sim.pvrnn.inference import BatchedErrorRegression, ErrorRegression
 from torobo_sim.runner.closed_loop import run_episode, run_lockstep
 from test_pvrnn_fast import make_er
-from test_runner import _messages  # every message and metadata record of a log
+from test_runner import _messages, assert_same_log  # a log's messages and records; two logs of one run
 
 MODELS = [paths.MODELS_DIR / f"pfsm_seed{k}.pt" for k in range(3)]
 
@@ -71,8 +71,7 @@ def test_lockstep_logs_equal_solo_logs(tmp_path, precision):
     for b, (m, seed, policy) in enumerate(runs):
         solo = run_episode("task1", m, policy=policy, seed=seed, steps=130, out_path=tmp_path / f"solo{b}.mcap",
                            overrides=ov)
-        (msgs_l, meta_l), (msgs_s, meta_s) = _messages(tmp_path / f"lock{b}.mcap"), _messages(solo.path)
-        assert len(msgs_s) > 130 and msgs_l == msgs_s and meta_l == meta_s
+        assert_same_log(tmp_path / f"lock{b}.mcap", solo.path, min_messages=131)
         assert res[b].switches == solo.switches
     assert _messages(tmp_path / "lock0.mcap")[0] != _messages(tmp_path / "lock1.mcap")[0]
 

@@ -63,3 +63,19 @@ def test_it_runs_calibrates_is_analysed_reproduced_and_gets_fronts(new_task, tmp
     assert main(["reproduce", str(exp), "--out", str(tmp_path / "rep"), "--allow-incomplete"]) == 0
     doc = (tmp_path / "rep" / "REPRODUCTION.md").read_text()
     assert "## mytask" in doc and "mytask/adaptive: 1 of 4 models" in doc
+
+
+def test_a_copy_that_kept_a_shipped_name_is_not_pooled_with_it(tmp_path, capsys):
+    """issue 21's weak case: a custom task file named like a shipped task is another task."""
+    copy = tmp_path / "copy.toml"
+    copy.write_text((paths.TASKS_DIR / "task1.toml").read_text() + "\n# my own variant\n")
+    shipped = str(paths.TASKS_DIR / "task1.toml")  # by path: this module points TOROBO_SIM_TASKS elsewhere
+    (tmp_path / "logs").mkdir()
+    assert main(["run", shipped, "--model", MODEL, "--steps", "5", "--out", str(tmp_path / "logs" / "a.mcap")]) == 0
+    assert main(["run", str(copy), "--model", MODEL, "--steps", "5", "--seed", "1",
+                 "--out", str(tmp_path / "logs" / "b.mcap")]) == 0
+    capsys.readouterr()
+    assert main(["analyze", str(tmp_path / "logs"), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "another task file" in err and "copy.toml" in err
+    assert not (tmp_path / "out").exists()

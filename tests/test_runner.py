@@ -93,21 +93,28 @@ def _messages(path):
             {m.name: dict(m.metadata) for m in reader.iter_metadata()}
 
 
-def test_same_seed_same_log(tmp_path):
-    a, b, c = (tmp_path / f"{n}.mcap" for n in "abc")
-    for p, seed in ((a, 3), (b, 3), (c, 4)):
-        run_episode("task1", MODEL, seed=seed, steps=130, out_path=p)
-    (msgs_a, meta_a), (msgs_b, meta_b), (_, meta_c) = _messages(a), _messages(b), _messages(c)
-    # byte-identical but for the provenance record and the message times it offsets (docs/output_files.md)
+def assert_same_log(a, b, min_messages: int = 1) -> dict:
+    """Logs ``a`` and ``b`` are the same run: byte-identical but for the provenance record and
+    the message times it offsets (docs/output_files.md). Returns a's metadata records."""
+    (msgs_a, meta_a), (msgs_b, meta_b) = _messages(a), _messages(b)
     off_a, off_b = (int(m.pop("provenance")["time_offset_ns"]) for m in (meta_a, meta_b))
     unstamped = ("/torobo/step", "/torobo/states")  # messages without a header stamp: byte-identical
+    assert len(msgs_a) >= min_messages
     assert [(t, d) for t, _lt, d in msgs_a if t in unstamped] == [(t, d) for t, _lt, d in msgs_b if t in unstamped]
     assert meta_a == meta_b
     assert [(t, lt - off_a) for t, lt, _d in msgs_a] == [(t, lt - off_b) for t, lt, _d in msgs_b]
     for read in (read_transforms, read_joint_states):  # stamped ones: the same values and simulated times
         for x, y in zip(read(a), read(b)):
             np.testing.assert_array_equal(x, y)
-    assert meta_c["run"]["seeds"] != meta_a["run"]["seeds"]
+    return meta_a
+
+
+def test_same_seed_same_log(tmp_path):
+    a, b, c = (tmp_path / f"{n}.mcap" for n in "abc")
+    for p, seed in ((a, 3), (b, 3), (c, 4)):
+        run_episode("task1", MODEL, seed=seed, steps=130, out_path=p)
+    meta_a = assert_same_log(a, b, min_messages=130)
+    assert _messages(c)[1]["run"]["seeds"] != meta_a["run"]["seeds"]
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])

@@ -356,5 +356,5 @@ def test_run_keys_count_numbers_by_value_and_differ_by_every_part():
     assert run_key(*base) == run_key("t", "m", "adaptive", 0, 30, {"human.stiffness": 400.0})
     variants = [("u",) + base[1:], base[:1] + ("n",) + base[2:], base[:2] + ("fixed-high",) + base[3:],
                 base[:3] + (1,) + base[4:], base[:4] + (31,) + base[5:], base[:5] + ({"human.stiffness": 401},)]
-    keys = {run_key(*v) for v in variants} | {run_key(*base, version="9.9")}
-    assert len(keys) == 7 and run_key(*base) not in keys
+    keys = {run_key(*v) for v in variants} | {run_key(*base, version="9.9"), run_key(*base, numerics=99)}
+    assert len(keys) == 8 and run_key(*base) not in keys

@@ -107,16 +107,22 @@ def log_numerics(path) -> str:
 
 def load_runs(items, states: bool = True, workers: int = 2, allow_mixed: bool = False) -> list[Run]:
     """All runs named by ``items``, in path order; UserError if two logs share task, model
-    and policy (they would be counted twice), and ``MixedNumerics`` if they were made under
+    and policy (they would be counted twice) or two logs of one task name come from different
+    task files (a copied file that kept a shipped task's name), and ``MixedNumerics`` if they were made under
     different numerics versions (``check_numerics``) unless ``allow_mixed``."""
     paths = collect_log_paths(items)
     with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
         runs = list(pool.map(lambda p: load_run(p, states), paths))
-    by_key = {}
+    by_key, files = {}, {}
     for r in runs:
         if r.key in by_key:
             raise UserError(f"{r.path}: same task/model/policy/seed {'/'.join(r.key)} as {by_key[r.key].path}")
         by_key[r.key] = r
+        other = files.setdefault(r.task, r)
+        if other.meta["task_sha256"] != r.meta["task_sha256"]:
+            raise UserError(f"{r.path}: task {r.task!r} from another task file ({r.meta['task_file_name']}, sha256 "
+                            f"{r.meta['task_sha256'][:12]}) than {other.path} ({other.meta['task_file_name']}, "
+                            f"{other.meta['task_sha256'][:12]}): analyse them apart, or give the task another name")
     check_numerics([(r.path, r.numerics) for r in runs], allow_mixed)
     return runs
 

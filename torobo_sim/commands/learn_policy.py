@@ -31,7 +31,11 @@ def configure(p):
 
 def run(args):
     from torobo_sim.commands._args import parse_seeds
+    from torobo_sim.errors import UserError
     from torobo_sim.runner import learn_policy as lp
+
+    if args.max_parallel is not None and args.max_parallel < 1:
+        raise UserError(f"--max-parallel {args.max_parallel}: expected a positive number of CPUs")
 
     out, doc = lp.learn_policy(args.task, out=args.out, models=args.models,
                                train_seeds=parse_seeds(args.train_seeds, lp.TRAIN_SEEDS), steps=args.steps,

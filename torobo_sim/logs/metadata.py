@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 from torobo_sim import __version__
 from torobo_sim.errors import UserError
+from torobo_sim.numerics import NUMERICS_VERSION
 from torobo_sim.policies import policy_identity
 
 # field -> what it holds. Files are named by content hash and base name, never by an absolute
@@ -59,10 +60,11 @@ MODES = ("run", "interact")
 
 
 def run_key(task_sha256: str, model_sha256: str, policy: str, seed: int, steps: int, overrides: dict | None,
-            version: str = __version__) -> str:
+            version: str = __version__, numerics: int = NUMERICS_VERSION) -> str:
     """A run's identity: the hex SHA-256 of the canonical JSON of the task file's content hash,
     the model's sha256, the policy (``policies.policy_identity``: a policy file by content), the
-    seed, the steps, the overrides and the package version. Numbers in the overrides count by
+    seed, the steps, the overrides, the package version and the numerics version (so a sweep or
+    study resumed after the numerics changed runs again). Numbers in the overrides count by
     value (400 and 400.0 are one key)."""
 
     def canon(v):
@@ -70,7 +72,7 @@ def run_key(task_sha256: str, model_sha256: str, policy: str, seed: int, steps: 
 
     ident = {"task_sha256": task_sha256, "model_sha256": model_sha256, "policy": policy_identity(policy),
              "seed": int(seed), "steps": int(steps), "overrides": {k: canon(v) for k, v in (overrides or {}).items()},
-             "version": version}
+             "version": version, "numerics": int(numerics)}
     return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()
 
 

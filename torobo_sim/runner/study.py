@@ -15,10 +15,10 @@ A study file is a sweep spec (``runner.sweep_spec``, the format of ``torobo-sim 
                                      # studies with the same conditions share their runs
     pool = true                      # analyze: all conditions' runs as one set (default: one
                                      # analysis per condition)
-    select = {tasks = ["task1"]}     # optional: only these tasks' runs feed the result
+    select = {tasks = ["mytask"]}    # optional: only these tasks' runs feed the result
     [study.conditions.noise_002]     # optional: one sweep per condition, into OUT/NAME/:
     set = {"sensor.noise_std" = 0.02}  # its fixed overrides, and any spec key replaced
-    tasks = ["task1"]
+    tasks = ["mytask"]
 
 ``run_study`` runs every condition on the sweep engine (Ray, local or ``address``; resumable:
 a run whose finished log is in the folder is not run again), refuses to write anything while
