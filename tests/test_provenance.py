@@ -51,9 +51,12 @@ def test_same_seed_same_step_records_different_provenance(tmp_path):
     assert ra.metadata[schema.RUN_METADATA] == rb.metadata[schema.RUN_METADATA]
 
 
-def test_without_git_the_log_says_so(tmp_path, monkeypatch):
+def test_without_git_the_log_says_so(tmp_path, monkeypatch, request):
+    provenance.git_state.cache_clear()  # read once per process: clear it around this test
+    request.addfinalizer(provenance.git_state.cache_clear)
     monkeypatch.setattr(paths, "ROOT", tmp_path)  # no repository here
     assert provenance.git_state() == (provenance.NOT_A_CHECKOUT, provenance.UNKNOWN)
+    provenance.git_state.cache_clear()
     monkeypatch.setenv("PATH", str(tmp_path))  # no git at all
     rec = provenance.provenance_record()
     assert rec["git_commit"] == provenance.NOT_A_CHECKOUT and rec["numerics_version"] == str(NUMERICS_VERSION)

@@ -19,6 +19,7 @@ No torch, no mujoco.
 
 from __future__ import annotations
 
+import functools
 import subprocess
 import time
 from datetime import datetime, timezone
@@ -53,8 +54,11 @@ def _git(*args) -> str | None:
     return res.stdout if res.returncode == 0 else None
 
 
+@functools.lru_cache(maxsize=1)
 def git_state() -> tuple[str, str]:
-    """(commit, dirty): HEAD and 'true'/'false', or ('not a git checkout', 'unknown')."""
+    """(commit, dirty): HEAD and 'true'/'false', or ('not a git checkout', 'unknown'). Read once
+    per process: the code a process runs is the code it imported, whatever the checkout does
+    after (and a sweep worker writing many logs asks git once)."""
     head = _git("rev-parse", "HEAD")
     if not head or not head.strip():
         return NOT_A_CHECKOUT, UNKNOWN
@@ -62,15 +66,21 @@ def git_state() -> tuple[str, str]:
     return head.strip(), UNKNOWN if status is None else ("true" if status.strip() else "false")
 
 
+@functools.lru_cache(maxsize=1)
+def _versions() -> tuple:
+    return tuple(_version(name) for name in DEPENDENCIES)
+
+
 def dependency_versions() -> dict:
-    """name -> installed version of each of ``DEPENDENCIES`` (none imported)."""
-    out = {}
-    for name in DEPENDENCIES:
-        try:
-            out[name] = importlib_metadata.version(name)
-        except importlib_metadata.PackageNotFoundError:
-            out[name] = "not installed"
-    return out
+    """name -> installed version of each of ``DEPENDENCIES`` (none imported; read once per process)."""
+    return dict(zip(DEPENDENCIES, _versions()))
+
+
+def _version(name: str) -> str:
+    try:
+        return importlib_metadata.version(name)
+    except importlib_metadata.PackageNotFoundError:
+        return "not installed"
 
 
 def provenance_record(created_ns: int | None = None, numerics_version: int = NUMERICS_VERSION) -> dict:
