@@ -14,7 +14,7 @@ from torobo_sim.fileio import sha256_file
 from torobo_sim.logs import schema
 from torobo_sim.logs.metadata import RunMetadata
 from torobo_sim.logs.provenance import numerics_version
-from torobo_sim.logs.reader import RunLog, iter_topic, read_metadata, read_run
+from torobo_sim.logs.reader import RunLog, collect_log_paths, iter_topic, read_metadata, read_run
 
 
 @dataclass
@@ -38,30 +38,6 @@ class Run:
     @property
     def key(self) -> tuple:
         return (self.task, self.model, self.policy, str(self.seed))
-
-
-def collect_log_paths(items) -> list[Path]:
-    """Log files named by ``items``: files as given, folders searched recursively for
-    ``*.mcap``. UserError for a missing path or a folder without logs."""
-    found = []
-    for item in items:
-        p = Path(item)
-        if p.is_dir():
-            logs = sorted(p.rglob("*.mcap"))
-            if not logs:
-                raise UserError(f"{p}: folder holds no .mcap logs")
-            found += logs
-        elif p.is_file():
-            found.append(p)
-        else:
-            raise UserError(f"{p}: no such log file or folder")
-    seen, unique = set(), []
-    for p in found:
-        r = p.resolve()
-        if r not in seen:
-            seen.add(r)
-            unique.append(p)
-    return unique
 
 
 def load_run(path: Path, states: bool = True) -> Run:

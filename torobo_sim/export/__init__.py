@@ -26,20 +26,11 @@ FORMATS = ("lerobot", "ros2")
 
 
 def log_files(runs) -> list[Path]:
-    """The run logs named by ``runs``: .mcap files, and the .mcap files of folders (sorted);
-    UserError for a missing path or when there are none."""
-    files = []
-    for r in runs:
-        p = Path(r)
-        if p.is_dir():
-            found = sorted(f for f in p.glob("*.mcap") if f.is_file() and not f.name.startswith("."))
-            if not found:
-                raise UserError(f"{p}: folder has no .mcap run logs")
-            files += found
-        elif p.is_file():
-            files.append(p)
-        else:
-            raise UserError(f"{p}: no such log file or folder")
+    """The run logs named by ``runs`` (``logs.reader.collect_log_paths``: files as given,
+    folders searched for .mcap logs); UserError for a missing path or when there are none."""
+    from torobo_sim.logs.reader import collect_log_paths
+
+    files = collect_log_paths(runs)
     if not files:
         raise UserError("no run logs to export")
     return files

@@ -179,3 +179,27 @@ def read_joint_states(path):
     if names is None:
         raise UserError(f"{Path(path)}: log has no joint states on {schema.JOINTS_TOPIC}")
     return names, np.array(times), np.array(angles)
+
+
+def collect_log_paths(items) -> list[Path]:
+    """Log files named by ``items``: files as given, folders searched recursively for
+    ``*.mcap``. UserError for a missing path or a folder without logs."""
+    found = []
+    for item in items:
+        p = Path(item)
+        if p.is_dir():
+            logs = sorted(p.rglob("*.mcap"))
+            if not logs:
+                raise UserError(f"{p}: folder holds no .mcap logs")
+            found += logs
+        elif p.is_file():
+            found.append(p)
+        else:
+            raise UserError(f"{p}: no such log file or folder")
+    seen, unique = set(), []
+    for p in found:
+        r = p.resolve()
+        if r not in seen:
+            seen.add(r)
+            unique.append(p)
+    return unique
