@@ -2,7 +2,8 @@
 NaN, vectors, text); without pandas (it is not a dependency) ``to_pandas()`` is one line
 saying to install it."""
 
-import importlib.util
+
+import sys
 
 import numpy as np
 import pytest
@@ -12,7 +13,6 @@ from torobo_sim.errors import UserError
 from torobo_sim.logs import schema
 from torobo_sim.logs.reader import read_run
 
-HAS_PANDAS = importlib.util.find_spec("pandas") is not None
 
 
 @pytest.fixture(scope="module")
@@ -47,8 +47,7 @@ def test_to_arrow_round_trips_every_step_field(log):
     assert b"task_sha256" in table.schema.metadata  # the run record travels with the table
 
 
-@pytest.mark.skipif(not HAS_PANDAS, reason="pandas is not installed (not a dependency)")
-def test_to_pandas_round_trips_every_step_field(log):
+def test_to_pandas_round_trips_every_step_field(log):  # pandas: a test dependency (pyproject.toml)
     df = log.to_pandas()
     assert list(df.columns) == list(log.steps) and len(df) == len(log)
     for name, values in log.steps.items():
@@ -57,8 +56,8 @@ def test_to_pandas_round_trips_every_step_field(log):
         assert _same(back, values), name
 
 
-@pytest.mark.skipif(HAS_PANDAS, reason="pandas is installed")
-def test_to_pandas_without_pandas_is_one_line(log):
+def test_to_pandas_without_pandas_is_one_line(log, monkeypatch):
+    monkeypatch.setitem(sys.modules, "pandas", None)  # as where pandas is not installed: its import fails
     with pytest.raises(UserError, match="pip install pandas") as e:
         log.to_pandas()
     assert "\n" not in str(e.value) and str(log.path) in str(e.value)
