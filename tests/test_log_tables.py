@@ -2,7 +2,6 @@
 NaN, vectors, text); without pandas (it is not a dependency) ``to_pandas()`` is one line
 saying to install it."""
 
-
 import sys
 
 import numpy as np
