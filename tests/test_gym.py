@@ -1,7 +1,7 @@
 """The Gymnasium environments (``torobo_sim.gym``): every registered id (two per task file)
 passes Gymnasium's own checker, the same seed gives the same episode, and a meta-prior episode
-driven by the study's rule
-through the API is the run ``torobo-sim run`` makes with the same seed, row for row."""
+driven by the study's rule through the API is the run ``torobo-sim run`` makes with the same
+seed, row for row."""
 
 import math
 
