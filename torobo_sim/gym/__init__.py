@@ -33,7 +33,11 @@ from torobo_sim.gym.task_env import TaskEnv  # noqa: F401
 
 def env_ids() -> list[str]:
     """The registered ids of the task files in ``paths.tasks_dir()``, robot level first."""
-    names = [t.gym_name for t in _tasks()]
+    return _ids(_tasks())
+
+
+def _ids(tasks) -> list[str]:
+    names = [t.gym_name for t in tasks]
     return [f"torobo_sim/{n}-v0" for n in names] + [f"torobo_sim/MetaPrior-{n}-v0" for n in names]
 
 
@@ -46,12 +50,13 @@ def _tasks():
 def register_tasks() -> list[str]:
     """Register both levels of every task file in ``paths.tasks_dir()`` (the ids derive from
     ``[task] name``: ``Task.gym_name``); ids already registered are kept. Returns the ids."""
-    for task in _tasks():
+    tasks = _tasks()
+    for task in tasks:
         for env_id, entry in ((f"torobo_sim/{task.gym_name}-v0", "torobo_sim.gym.task_env:TaskEnv"),
                               (f"torobo_sim/MetaPrior-{task.gym_name}-v0", "torobo_sim.gym.meta_prior_env:MetaPriorEnv")):
             if env_id not in gymnasium.registry:
                 gymnasium.register(id=env_id, entry_point=entry, kwargs={"task": task.path})
-    return env_ids()
+    return _ids(tasks)
 
 
 register_tasks()

@@ -91,8 +91,6 @@ def run_lockstep(task, model_paths: list, seeds: list, out_paths: list, policy="
         raise UserError("lockstep: two episodes write the same output file")
     eps = [build_episode(task, m, policy=p, seed=s, steps=steps, out_path=o, force=force, overrides=overrides)
            for m, s, o, p in zip(model_paths, seeds, out_paths, policies)]
-    if len({ep.total for ep in eps}) > 1:
-        raise UserError(f"lockstep episodes need one length, got {sorted({ep.total for ep in eps})} steps")
     t0 = time.perf_counter()
     opened = []
     try:
