@@ -175,3 +175,19 @@ def test_the_session_thirds_are_of_the_interaction_steps():
     assert session_thirds(e, phase, structured=True) == (1.0, 3.0)
     assert session_thirds(e, phase, structured=False) == (9.0, 3.0)
     assert all(np.isnan(session_thirds(e[:2], phase[:2], structured=True)))
+
+
+def test_the_forgetting_tolerance_and_the_learning_rate_rule_read_only_the_quality_record():
+    from torobo_sim.motion.quality import forgetting_within
+    from torobo_sim.runner.adaptation_calibration import model_verdict
+
+    assert forgetting_within(-0.05, 0.05, [19, 21])
+    assert not forgetting_within(-0.10, 0.0, [20])      # the fit fell by the whole tolerance
+    assert not forgetting_within(0.0, 0.10, [20])       # the TV rose by the whole tolerance
+    assert not forgetting_within(0.0, 0.0, [20, 23])    # one adapted period off the bar
+    assert not forgetting_within(None, 0.0, [20]) and not forgetting_within(float("nan"), 0.0, [20])
+    q = {"fit_fraction": 0.9, "mean_tv": 0.1, "period": 20}
+    rec = {"source_quality": q, "adapted_quality": dict(q, fit_fraction=0.75), "weight_drift": 1.0, "updates": 5}
+    v = model_verdict(rec)
+    assert v["fit_change"] == pytest.approx(-0.15) and not v["within"]
+    assert model_verdict(dict(rec, adapted_quality=dict(q, mean_tv=0.15)))["within"]

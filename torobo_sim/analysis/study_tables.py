@@ -346,12 +346,6 @@ TABLES["precision_faults"] = precision_faults
 
 # ---------------------------------------------------------------- online adaptation (studies/adaptation.toml)
 
-# The "does not forget" tolerance, written before the runs (docs/calibration.md, "Online
-# adaptation"): mean paired change (adapted - source, across models) of the fit fraction above
-# -0.10 and of the mean row TV below +0.10, and every adapted model's period within 20 +/- 2.
-FORGET_MIN_FIT_CHANGE, FORGET_MAX_TV_CHANGE, FORGET_PERIOD, FORGET_PERIOD_TOL = -0.10, 0.10, 20, 2
-
-
 def session_thirds(pred_error, phase, structured: bool) -> tuple[float, float]:
     """Mean prospective prediction error over the first and the last third of the session:
     the interaction steps of a structured task (one with free segments), every step of any
@@ -428,7 +422,9 @@ def adaptation_forgetting_lines(rows) -> list[str]:
     """Per task and gate with adaptation on: the adapted model's free-generation quality
     (``motion.quality.evaluate_model``, from each log's ``adaptation`` record) against its
     source model's, paired by model (seeds averaged), and regulated against always; the
-    tolerance of docs/calibration.md applied."""
+    tolerance of docs/calibration.md applied (``motion.quality.forgetting_within``)."""
+    from torobo_sim.motion.quality import forgetting_within
+
     L = ["| task | comparison | fit fraction change [95% CI] | mean TV change [95% CI] | periods of the adapted | "
          "within the tolerance? | models |", "|---|---|---|---|---|---|---|"]
     q = lambda r, side, key: float(r["adaptation"][side][key])  # noqa: E731
@@ -442,8 +438,7 @@ def adaptation_forgetting_lines(rows) -> list[str]:
                                   lambda r: q(r, "source_quality", "fit_fraction"))
             tv, _ = _paired(sel, lambda r: q(r, "adapted_quality", "mean_tv"), lambda r: q(r, "source_quality", "mean_tv"))
             periods = sorted({int(r["adaptation"]["adapted_quality"]["period"]) for r in sel})
-            ok = (fit["mean"] is not None and fit["mean"] > FORGET_MIN_FIT_CHANGE and tv["mean"] < FORGET_MAX_TV_CHANGE
-                  and all(abs(p - FORGET_PERIOD) <= FORGET_PERIOD_TOL for p in periods))
+            ok = forgetting_within(fit["mean"], tv["mean"], periods)
             L.append(f"| {task} | {gate} − source | {fmt_ci(fit, 3)} | {fmt_ci(tv, 3)} | "
                      f"{', '.join(map(str, periods))} | {'yes' if ok else 'no'} | {len(models)} |")
         reg = [r for r in on if r["task"] == task and r["gate"] == "regulated"]
@@ -491,6 +486,8 @@ def adaptation(results: dict, study) -> str:
     """Online adaptation: the paired change of prospective prediction error per
     gate, whether the adapted models forget (free-generation quality against the source's),
     and the regulator's signature with the regulated gate on Tasks 1-2."""
+    from torobo_sim.motion import quality
+
     rows = _adaptation_runs(results)
     L = [_made_by(study), "",
          "**Prospective prediction error, first vs last third of the session** (adaptive policy; a model's seeds "
@@ -498,8 +495,8 @@ def adaptation(results: dict, study) -> str:
     L += adaptation_prediction_lines(rows)
     L += ["", "**Does adaptation forget?** The adapted weights' free generation (2,000 steps from the prior, "
           "`motion/quality.py`) against the source model's, paired by model; tolerance (docs/calibration.md): fit "
-          f"change > {FORGET_MIN_FIT_CHANGE:+.2f}, TV change < {FORGET_MAX_TV_CHANGE:+.2f}, period "
-          f"{FORGET_PERIOD} ± {FORGET_PERIOD_TOL}:", ""]
+          f"change > {quality.FORGET_MIN_FIT_CHANGE:+.2f}, TV change < {quality.FORGET_MAX_TV_CHANGE:+.2f}, period "
+          f"{quality.P.PERIOD} ± {quality.FORGET_PERIOD_TOL}:", ""]
     L += adaptation_forgetting_lines(rows)
     L += ["", "**The regulator's signature** (verdict of each low-w effect, adaptive policy):", ""]
     L += adaptation_signature_lines(results)

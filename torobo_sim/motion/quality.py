@@ -123,3 +123,21 @@ def evaluate_model(model, n_steps: int = 2000, seed: int = 0, washout: int = 0) 
     res = evaluate_output(g["x_bar"][washout:])
     res.update({"n_steps": n_steps, "seed": seed, "washout": washout})
     return res
+
+
+# "Does not forget" (docs/calibration.md, "Online adaptation"; written before any run with
+# adaptation on): the adapted weights' quality against the source weights', change = adapted -
+# source. The online-adaptation study applies it to the mean paired change across models, the
+# learning-rate rule to every model on its own.
+FORGET_MIN_FIT_CHANGE = -0.10  # the fit fraction may fall by less than 0.10
+FORGET_MAX_TV_CHANGE = 0.10    # the mean row TV may rise by less than 0.10
+FORGET_PERIOD_TOL = BAR["period_tol"]  # the adapted period within PERIOD +/- 2 (the bar's own)
+
+
+def forgetting_within(fit_change: float, tv_change: float, periods) -> bool:
+    """True when weights adapted online have not forgotten:
+    d_fit > -0.10 and d_TV < +0.10 and |period - PERIOD| <= 2 for every adapted period,
+    with d_fit, d_TV the adapted minus the source model's fit fraction and mean row TV."""
+    return bool(fit_change is not None and np.isfinite(fit_change) and fit_change > FORGET_MIN_FIT_CHANGE
+                and np.isfinite(tv_change) and tv_change < FORGET_MAX_TV_CHANGE
+                and all(abs(int(p) - P.PERIOD) <= FORGET_PERIOD_TOL for p in periods))

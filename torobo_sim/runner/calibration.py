@@ -69,6 +69,27 @@ class Preliminary:
     logs: dict
 
 
+def run_once(task, model, policy: str, seed: int, steps: int, out, overrides: dict) -> Path:
+    """One calibration run of ``steps`` steps into ``out`` (in this process), reused when a
+    complete log of that length is there; an incomplete one is run again."""
+    from torobo_sim.logs.reader import read_run
+    from torobo_sim.runner.closed_loop import run_episode
+
+    out = Path(out)
+    if int(seed) in EVAL_SEEDS:
+        raise UserError(f"calibration seed {seed} is an evaluation seed ({', '.join(map(str, EVAL_SEEDS))})")
+    if out.exists():
+        try:
+            if len(read_run(out, states=False)) != steps:
+                raise UserError("incomplete")
+        except UserError:
+            out.unlink()
+    if not out.exists():
+        run_episode(task, model, policy=policy, seed=seed, steps=steps, out_path=out, overrides=overrides,
+                    log_transforms=False)
+    return out
+
+
 def rule_inputs(log) -> dict:
     """The only columns the regulation rule may read: w, phase and E_r (the logged window
     mean and the per-step errors the online E_r averages)."""

@@ -79,20 +79,10 @@ def logged_shares(path) -> dict:
 
 
 def _run(task, model, policy, steps, out, overrides) -> Path:
-    """One run into ``out``, reused when a complete log is there."""
-    from torobo_sim.logs.reader import read_run
-    from torobo_sim.runner.closed_loop import run_episode
+    """One run on the calibration seed (``runner.calibration.run_once``)."""
+    from torobo_sim.runner.calibration import run_once
 
-    if out.exists():
-        try:
-            if len(read_run(out, states=False)) != steps:
-                raise UserError("incomplete")
-        except UserError:
-            out.unlink()
-    if not out.exists():
-        run_episode(task, model, policy=policy, seed=SEED, steps=steps, out_path=out, overrides=overrides,
-                    log_transforms=False)
-    return out
+    return run_once(task, model, policy, SEED, steps, out, overrides)
 
 
 def constants_set(sigma2: float, delta0: float, steps: int) -> dict:
