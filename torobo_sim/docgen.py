@@ -15,6 +15,8 @@ Blocks:
 - ``step-fields``, ``states-fields``: the log's fields (``logs.schema``);
 - ``task-fields``: the fields of a task file's value sections and ``--set``, their types,
   defaults and ranges (``params.SECTIONS``, the tables ``torobo_sim.checks`` validates by);
+- ``pvrnn-profile``: the ER iteration's roofline (probed peak, achieved rate) and where its
+  time goes, block by block, from ``docs/benchmarks/pvrnn.json``;
 - ``study-sizes``: each study's planned runs and network steps, from ``studies/*.toml``;
 - ``bench-SUITE``: a benchmark's figures, from ``docs/benchmarks/SUITE.json`` (the output of
   ``torobo-sim bench SUITE --json docs/benchmarks/SUITE.json``);
@@ -206,6 +208,31 @@ def kernel_table(bench_dir: Path = BENCH_DIR) -> str:
             + _table(("figure", "before", "after", "after / before"), rows))
 
 
+def pvrnn_profile(bench_dir: Path = BENCH_DIR) -> str:
+    """The ER iteration's roofline and profile, from ``bench_dir/pvrnn.json`` (``roofline``,
+    ``profile``): per precision the probed peak, the achieved rate and its fraction, and each
+    block's share of the iteration with the milliseconds it stands for."""
+    data = _bench("pvrnn", bench_dir)
+    roof, prof = data.get("roofline"), data.get("profile")
+    if not roof or not prof:
+        raise UserError(f"{bench_dir / 'pvrnn.json'}: no 'roofline' and 'profile' (rerun torobo-sim bench pvrnn --json)")
+    ms = {"float64": data["fast_float64_ms"], "float32": data["fast_ms"]}
+    cpu = roof["cpu"]
+    head = (f"From [`docs/benchmarks/pvrnn.json`](benchmarks/pvrnn.json): {_cell(cpu['model'])}, SIMD "
+            f"{_cell(cpu['simd_flags'] or '-')}, numba {cpu['numba']} compiling for `{cpu['numba_target']}`; one "
+            f"iteration is {roof['macs_per_iteration']:,} multiply-adds (forward and backward, counted from the "
+            "model's sizes).\n\n")
+    rows = [(p, _num(ms[p]), _num(roof[p]["gflops"]), _num(roof[p]["peak_gflops"]),
+             f"{100 * roof[p]['fraction_of_peak']:.1f} %") for p in ("float64", "float32")]
+    t1 = _table(("precision", "ms / iteration", "GFLOP/s", "probed peak GFLOP/s", "of the peak"), rows)
+    blocks = list(prof["float64"]["blocks"])
+    rows = [(b, *(f"{100 * prof[p]['blocks'][b]:.1f} % ({1e3 * ms[p] * prof[p]['blocks'][b]:.0f} us)"
+                  for p in ("float64", "float32"))) for b in blocks]
+    rows += [(f"**{k.replace('_', '-')}**", *(f"{100 * prof[p][k]:.1f} %" for p in ("float64", "float32")))
+             for k in ("recurrence", "time_parallel", "adam")]
+    return head + t1 + "\n" + _table(("block", "float64", "float32"), rows)
+
+
 def study_sizes_table() -> str:
     """Each shipped study's planned runs and network steps (``runner.study.study_size``), and
     the total of the studies that run into their own folder (those sharing another study's
@@ -230,13 +257,13 @@ def render(name: str, bench_dir: Path = BENCH_DIR) -> str:
     """The body of block ``name``."""
     fixed = {"commands": commands_table, "command-usage": command_usage, "step-fields": step_fields_table, "states-fields": states_fields_table,
              "task-fields": task_fields_table, "kernel-before-after": lambda: kernel_table(bench_dir),
-             "study-sizes": study_sizes_table}
+             "study-sizes": study_sizes_table, "pvrnn-profile": lambda: pvrnn_profile(bench_dir)}
     if name in fixed:
         return fixed[name]()
     if name.startswith("bench-"):
         return bench_table(name[len("bench-"):], bench_dir)
     raise UserError(f"unknown generated block {name!r}: expected commands, command-usage, step-fields, states-fields, "
-                    "task-fields, kernel-before-after, study-sizes or bench-SUITE")
+                    "task-fields, kernel-before-after, study-sizes, pvrnn-profile or bench-SUITE")
 
 
 def regenerate(text: str, where: str = "", bench_dir: Path = BENCH_DIR) -> str:

@@ -17,6 +17,12 @@ one run. Figures:
   (``BatchedErrorRegression``: the shipped models cycled, seed b each, window full, the default
   iterations, float32 like ``fast_ms``), ``batched_ratio_to_1`` each over B = 1,
   ``batched_ms_per_problem``;
+- ``roofline``: the ER iteration against this core's probed FMA peak (``bench/roofline.py``):
+  the multiply-adds of one iteration counted from the model's sizes, and per precision the
+  probed peak, the achieved GFLOP/s and its fraction of the peak; the CPU and numba's target;
+- ``profile``: per precision, each block's share of an ER iteration (``bench/kernel_profile.py``:
+  the blocks timed with the CPU's counter inside one compiled loop), and the shares of the
+  sequential recurrence (forward and backward), the time-parallel blocks and Adam;
 - ``train_epoch_s``: one training epoch on 10 x 4,000 steps, default scheme and full BPTT, and
   what the paper's 50,000 epochs would cost at each rate.
 """
@@ -110,7 +116,23 @@ def _batched_steps(obs, T: int, repeats: int, precision: str) -> dict:
     return out
 
 
+def _roofline(config, T: int, iteration_ms: dict) -> dict:
+    """The ER iteration against this core's probed FMA peak (``bench.roofline``), per precision,
+    measured right after the iterations themselves."""
+    from torobo_sim.bench import roofline
+    from torobo_sim.pvrnn.inference import PRECISIONS
+
+    macs = roofline.er_iteration_macs(config, T)
+    out = {"cpu": roofline.cpu(), "macs_per_iteration": macs["total"]}
+    for prec, ms in iteration_ms.items():
+        peak = roofline.fma_peak(PRECISIONS[prec])
+        out[prec] = {"peak_gflops": peak["peak_gflops"], "probe_accumulators": peak["accumulators"],
+                     **roofline.efficiency(macs["total"], ms / 1e3, peak["peak_gflops"])}
+    return out
+
+
 def run(quick: bool = False) -> dict:
+    from torobo_sim.bench import kernel_profile
     from torobo_sim.motion.primitives import generate_pfsm_dataset, render_cycles, sample_pfsm
     from torobo_sim.pvrnn.fast import FastWindow
     from torobo_sim.pvrnn.inference import PRECISIONS, ErrorRegression, reference_window
@@ -152,6 +174,10 @@ def run(quick: bool = False) -> dict:
     for prec, key in ((FAST, "fast_ms"), ("float64", "fast_float64_ms")):  # side by side
         res[key] = 1e3 * _median_time(fast_iters(FastWindow(m64, T, PRECISIONS[prec])), rep) / n_it
     res["ratio_float64_over_fast"] = res["fast_float64_ms"] / res["fast_ms"]
+    res["roofline"] = _roofline(model.config, T, {"float64": res["fast_float64_ms"], "float32": res["fast_ms"]})
+    res["profile"] = {prec: kernel_profile.profile(FastWindow(m64, T, PRECISIONS[prec]), a, eps, x, st,
+                                                   repeats=3 if quick else 11)
+                      for prec in ("float64", "float32")}
     res["ratio_stepwise_over_fast"] = res["eager_stepwise_ms"] / res["fast_ms"]
     res["ratio_reference_over_fast"] = res["eager_reference_ms"] / res["fast_ms"]
 
@@ -197,6 +223,14 @@ def run(quick: bool = False) -> dict:
     print(f"{'  eager reference (model.py)':34s} {res['eager_reference_ms']:9.3f} {res['ratio_reference_over_fast']:8.1f}")
     print(f"{'  fast, float64 (numba, incl. Adam)':34s} {res['fast_float64_ms']:9.3f} {res['ratio_float64_over_fast']:8.1f}")
     print(f"{'  fast, float32 (numba, incl. Adam)':34s} {res['fast_ms']:9.3f} {1.0:8.1f}  (goal <= 0.21)")
+    roof = res["roofline"]
+    print(f"roofline ({roof['cpu']['model']}, numba target {roof['cpu']['numba_target']}; "
+          f"{roof['macs_per_iteration']:,} multiply-adds per iteration): " + ", ".join(
+              f"{p} {r['gflops']:.2f} GFLOP/s = {100 * r['fraction_of_peak']:.1f} % of the probed {r['peak_gflops']:.1f}"
+              for p, r in roof.items() if p in ("float64", "float32")))
+    for prec, p in res["profile"].items():
+        print(f"profile, {prec}: recurrence {100 * p['recurrence']:.0f} %, time-parallel blocks "
+              f"{100 * p['time_parallel']:.0f} %, Adam {100 * p['adam']:.0f} %")
     print(f"ER step at {settings.iterations} iterations: {res['er_step_ms']:.2f} ms (float64), "
           f"{res['er_step_float32_ms']:.2f} ms (float32)")
     print(f"4 models, one step each (sequential): {res['four_models_step_ms']:.2f} ms "
