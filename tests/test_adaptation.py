@@ -191,3 +191,14 @@ def test_the_forgetting_tolerance_and_the_learning_rate_rule_read_only_the_quali
     v = model_verdict(rec)
     assert v["fit_change"] == pytest.approx(-0.15) and not v["within"]
     assert model_verdict(dict(rec, adapted_quality=dict(q, mean_tv=0.15)))["within"]
+
+
+def test_the_constants_rule_tries_its_revisions_candidates_in_order():
+    from torobo_sim.runner import adaptation_calibration as rule
+
+    assert rule.candidates(1) == [(eta, 1.0) for eta in (0.3, 0.1, 0.03, 0.01, 0.003)]
+    rev2 = rule.candidates(2)
+    assert [lam for _eta, lam in rev2] == sorted(lam for _eta, lam in rev2)  # weakest anchor first
+    assert all(eta * lam < 2 for eta, lam in rev2)  # the anchor's pull is stable at every candidate
+    with pytest.raises(UserError, match="no revision 3"):
+        rule.candidates(3)

@@ -1,19 +1,24 @@
-"""Online adaptation's learning rate eta by rule (docs/calibration.md, "Online adaptation").
+"""Online adaptation's constants by rule (docs/calibration.md, "Online adaptation").
 
 On the calibration seed (100, never an evaluation seed): the novel-primitive task
 (``tasks/novel_primitive.toml``, its whole schedule), every PFSM model, policy adaptive, gate
-``always`` (the gate that learns most), N, delta and lambda at their values fixed a priori (the
-parameters' defaults). For eta in ``ETAS``, largest first, the first accepted is taken: eta is
-accepted when every model's adapted weights are within the "does not forget" tolerance against
-its source weights (``motion.quality.forgetting_within``, applied to each model alone). The rule
-reads only each run's ``adaptation`` record (the source and the adapted free-generation
-quality), never its prediction error: the effect the study measures plays no part in the choice.
+``always`` (the gate that learns most), N and delta at their values fixed a priori (the
+parameters' defaults). Candidates (eta, lambda) in the revision's order, the first accepted is
+taken: a candidate is accepted when every model's adapted weights are within the "does not
+forget" tolerance against its source weights (``motion.quality.forgetting_within``, applied to
+each model alone). The rule reads only each run's ``adaptation`` record (the source and the
+adapted free-generation quality), never its prediction error: the effect the study measures
+plays no part in the choice.
 
-    .venv/bin/python -m torobo_sim.runner.adaptation_calibration --out runs/calibrate/adaptation
+- revision 1: eta in ``ETAS`` at lambda = 1 (no candidate was accepted: the adapted weights
+  settle where the anchor balances the data, whatever eta);
+- revision 2: lambda in ``ANCHORS``, weakest first, at eta = ``REV2_ETA``.
 
-writes ``adaptation_eta.json`` (the record) into ``--out``; the chosen eta then goes into
-``studies/adaptation.toml`` (every condition's ``set``) and docs/calibration.md by hand, with
-the record copied to ``analysis/calibration/``.
+    .venv/bin/python -m torobo_sim.runner.adaptation_calibration --revision 2 --out runs/calibrate/adaptation
+
+writes ``adaptation_rev<N>.json`` (the record) into ``--out``; the chosen constants then go into
+``studies/adaptation.toml`` (every condition's ``set``), with the record copied to
+``analysis/calibration/``.
 """
 
 from __future__ import annotations
@@ -30,7 +35,19 @@ SEED = 100
 TASK = "novel_primitive"
 POLICY = "adaptive"
 GATE = "always"
-ETAS = (0.3, 0.1, 0.03, 0.01, 0.003)  # tried in this order; the first accepted is taken
+ETAS = (0.3, 0.1, 0.03, 0.01, 0.003)  # revision 1: eta, at the a-priori lambda = 1
+ANCHORS = (3.0, 10.0, 30.0, 100.0, 300.0)  # revision 2: lambda, weakest first
+REV2_ETA = 0.003  # revision 2's eta (eta * lambda < 2 up to lambda = 600)
+A_PRIORI_ANCHOR = 1.0
+
+
+def candidates(revision: int) -> list[tuple[float, float]]:
+    """The revision's (eta, lambda) in the order they are tried."""
+    if revision == 1:
+        return [(eta, A_PRIORI_ANCHOR) for eta in ETAS]
+    if revision == 2:
+        return [(REV2_ETA, lam) for lam in ANCHORS]
+    raise UserError(f"adaptation calibration: no revision {revision} (1 or 2)")
 
 
 def model_verdict(record: dict) -> dict:
@@ -57,9 +74,10 @@ def logged_record(path) -> dict:
     return decode_record(rec)
 
 
-def calibrate_adaptation(work, models=None, etas=ETAS) -> dict:
-    """Run (or reuse) the rule's runs into ``work``, eta by eta until one is accepted; returns
-    the rule's record (every eta tried, each model's verdict, the chosen eta or None)."""
+def calibrate_adaptation(work, revision: int = 2, models=None) -> dict:
+    """Run (or reuse) the rule's runs into ``work``, candidate by candidate until one is
+    accepted; returns the rule's record (every candidate tried, each model's verdict, the
+    chosen constants or None)."""
     from torobo_sim.env.task import load_task
     from torobo_sim.runner.calibration import run_once
 
@@ -70,41 +88,45 @@ def calibrate_adaptation(work, models=None, etas=ETAS) -> dict:
     work = Path(work)
     work.mkdir(parents=True, exist_ok=True)
     steps, tried, chosen = task.total_steps, [], None
-    for eta in etas:
+    for eta, lam in candidates(revision):
         overrides = {"inference.adapt_gate": GATE, "inference.adapt_lr": float(eta)}
+        tag = f"eta{eta:g}"
+        if lam != A_PRIORI_ANCHOR:  # revision 1's logs keep their names
+            overrides["inference.adapt_anchor"], tag = float(lam), f"{tag}_lambda{lam:g}"
         verdicts = []
         for m in models:
-            out = run_once(task, m, POLICY, SEED, steps, work / f"{task.name}_{m.stem}_{GATE}_eta{eta:g}_s{SEED}.mcap",
+            out = run_once(task, m, POLICY, SEED, steps, work / f"{task.name}_{m.stem}_{GATE}_{tag}_s{SEED}.mcap",
                            overrides)
             verdicts.append({"model": m.stem, "log": out.name, **model_verdict(logged_record(out))})
         accepted = all(v["within"] for v in verdicts)
-        tried.append({"eta": float(eta), "accepted": accepted, "models": verdicts})
+        tried.append({"eta": float(eta), "anchor": float(lam), "accepted": accepted, "models": verdicts})
         if accepted:
-            chosen = float(eta)
+            chosen = {"adapt_lr": float(eta), "adapt_anchor": float(lam)}
             break
     inf = task.inference
     return {"rule": "torobo_sim.runner.adaptation_calibration, motion.quality.forgetting_within; "
-                    "docs/calibration.md, 'Online adaptation'",
-            "task": task.name, "seed": SEED, "policy": POLICY, "gate": GATE, "steps": steps,
-            "fixed": {"adapt_persist": inf.adapt_persist, "adapt_max_step": inf.adapt_max_step,
-                      "adapt_anchor": inf.adapt_anchor},
-            "etas": [float(e) for e in etas], "adapt_lr": chosen, "accepted": chosen is not None, "tried": tried}
+                    f"docs/calibration.md, 'Online adaptation' (revision {revision})",
+            "revision": revision, "task": task.name, "seed": SEED, "policy": POLICY, "gate": GATE, "steps": steps,
+            "fixed": {"adapt_persist": inf.adapt_persist, "adapt_max_step": inf.adapt_max_step},
+            "candidates": [list(c) for c in candidates(revision)], "chosen": chosen, "accepted": chosen is not None,
+            "tried": tried}
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m torobo_sim.runner.adaptation_calibration",
                                 description=__doc__.split("\n\n")[0])
-    p.add_argument("--out", required=True, help="folder of the rule's runs and its record adaptation_eta.json")
+    p.add_argument("--revision", type=int, default=2, help="the rule's revision (default: 2, the anchor)")
+    p.add_argument("--out", required=True, help="folder of the rule's runs and its record adaptation_rev<N>.json")
     args = p.parse_args(argv)
     try:
-        rec = calibrate_adaptation(args.out)
+        rec = calibrate_adaptation(args.out, args.revision)
     except UserError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    path = Path(args.out) / "adaptation_eta.json"
+    path = Path(args.out) / f"adaptation_rev{args.revision}.json"
     path.write_text(json.dumps(rec, indent=2) + "\n")
     for t in rec["tried"]:
-        print(f"eta {t['eta']:g}: {'accepted' if t['accepted'] else 'rejected'} "
+        print(f"eta {t['eta']:g} lambda {t['anchor']:g}: {'accepted' if t['accepted'] else 'rejected'} "
               + ", ".join(f"{v['model']} dfit {v['fit_change']:+.3f} dTV {v['tv_change']:+.3f} "
                           f"period {v['adapted_period']}" for v in t["models"]))
     print(f"-> {path}")
