@@ -55,11 +55,34 @@ def test_without_git_the_log_says_so(tmp_path, monkeypatch, request):
     provenance.git_state.cache_clear()  # read once per process: clear it around this test
     request.addfinalizer(provenance.git_state.cache_clear)
     monkeypatch.setattr(paths, "ROOT", tmp_path)  # no repository here
-    assert provenance.git_state() == (provenance.NOT_A_CHECKOUT, provenance.UNKNOWN)
+    assert provenance.git_state() == (provenance.NOT_A_CHECKOUT, provenance.UNKNOWN, "")
     provenance.git_state.cache_clear()
     monkeypatch.setenv("PATH", str(tmp_path))  # no git at all
     rec = provenance.provenance_record()
     assert rec["git_commit"] == provenance.NOT_A_CHECKOUT and rec["numerics_version"] == str(NUMERICS_VERSION)
+
+
+def test_a_dirty_checkout_names_its_changed_files(tmp_path, monkeypatch, request):
+    import subprocess
+
+    provenance.git_state.cache_clear()
+    request.addfinalizer(provenance.git_state.cache_clear)
+    git = lambda *a: subprocess.run(["git", "-C", str(tmp_path), *a], check=True, capture_output=True)  # noqa: E731
+    git("init", "-q")
+    for name in ("code.py", "doc.md", "other.md"):
+        (tmp_path / name).write_text("x\n")
+    git("add", ".")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "c")
+    monkeypatch.setattr(paths, "ROOT", tmp_path)
+    assert provenance.git_state()[1:] == ("false", "")
+    (tmp_path / "doc.md").write_text("y\n")
+    (tmp_path / "untracked.py").write_text("y\n")  # untracked files are not the checkout's code
+    provenance.git_state.cache_clear()
+    assert provenance.git_state()[1:] == ("true", "doc.md")
+    monkeypatch.setattr(provenance, "MAX_DIRTY_PATHS", 1)
+    (tmp_path / "code.py").write_text("y\n")
+    provenance.git_state.cache_clear()
+    assert provenance.git_state()[2] == "code.py,+1 more"
 
 
 def test_a_recovered_log_keeps_provenance_and_times(tmp_path):
