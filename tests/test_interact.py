@@ -132,3 +132,34 @@ def test_scripted_hand_is_optional_as_a_second_hand(tmp_path):
     assert np.all(s["human_force"][:100] == 0) and np.all(s["human_force"][102:] > 1.0)  # task1: it grasps at step 100
     assert set(s["phase"][103:]) == {"interaction"} and set(s["primitive"][103:]) == {"A"}
     assert read_run(res.path).run["human"]["scripted_second_hand"] is True
+
+
+def test_bench_interact_needs_a_display_and_says_so_in_one_line(capsys, monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert main(["bench", "interact", "--quick"]) == 2
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert len(err) == 1 and "needs a display" in err[0] and "xvfb-run" in err[0]
+
+
+def test_the_overlay_reaches_the_viewer_off_the_loop_and_the_newest_wins():
+    import threading
+
+    from torobo_sim.runner.interact import OverlaySender
+
+    class SlowViewer(HeadlessViewer):  # as MuJoCo's: the overlay calls wait for the next frame
+        def __init__(self):
+            super().__init__()
+            self.frame, self.shown = threading.Event(), []
+
+        def set_texts(self, texts):
+            self.frame.wait(5.0)
+            self.shown.append(texts)
+
+    viewer = SlowViewer()
+    sender = OverlaySender(viewer)
+    for k in range(5):
+        sender.set_texts([k])  # never waits on the viewer
+    viewer.frame.set()
+    sender.close()
+    assert viewer.shown[-1] == [4] and len(viewer.shown) <= 2  # the newest; older ones dropped

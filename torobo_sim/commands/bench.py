@@ -5,9 +5,10 @@ Every benchmark prints medians over repeats and ratios measured side by side in 
 
 import importlib
 
-HELP = 'benchmarks: sim, pvrnn, loop, analyze, live, sweep'  # the one line `torobo-sim --help` shows
+HELP = 'benchmarks: sim, pvrnn, loop, analyze, live, sweep, interact'  # the one line `torobo-sim --help` shows
 
-SUITES = ("sim", "pvrnn", "loop", "analyze", "live", "sweep")
+SUITES = ("sim", "pvrnn", "loop", "analyze", "live", "sweep", "interact")
+NEEDS_DISPLAY = ("interact",)  # "all" skips these without a display (run under xvfb-run for them)
 
 
 def configure(p):
@@ -25,7 +26,12 @@ def run(args):
     if args.json:
         check_output_path(args.json, args.force)  # before the benchmarks run
     results = {}
+    from torobo_sim.runner.interact import has_display
+
     for name in SUITES if args.which == "all" else (args.which,):
+        if args.which == "all" and name in NEEDS_DISPLAY and not has_display():
+            print(f"== bench {name}: skipped (no display; run it under xvfb-run) ==")
+            continue
         print(f"== bench {name} ==")
         results[name] = importlib.import_module(f"torobo_sim.bench.{name}").run(quick=args.quick)
     if args.json:

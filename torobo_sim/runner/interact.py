@@ -18,7 +18,10 @@ Data path, the same for the mouse and for the headless test:
       -> ViewerLink (every ``SYNC_EVERY`` physics steps: copied under the viewer's lock,
          viewer synced, time paced)
       -> PerturbationHuman.physics_step (mjv_applyPerturbForce, cap, per-arm force)
-      -> the observation's human force -> the step record -> the MCAP log.
+      -> the observation's human force -> the step record -> the MCAP log,
+    and the overlay (w, E_r, excess torque) back to the viewer from a thread of its own
+    (``OverlaySender``: the viewer's overlay calls wait for its next frame, which under
+    software OpenGL is slower than the 10 Hz loop).
 
 The scripted human is off; ``scripted_hand=True`` keeps it as a second hand (the task's
 schedule), its force added to the person's.
@@ -210,6 +213,61 @@ class ViewerLink:
                 self._t0_wall, self._t0_sim = now, sim_t
 
 
+class OverlaySender:
+    """Hands the overlay to the viewer from a thread of its own. MuJoCo's ``set_texts`` and
+    ``set_figures`` wait for the viewer's next frame (they release the GIL while they wait);
+    under software OpenGL (Xvfb, no GPU) a frame of this scene takes about half a second, and
+    calling them from the loop held the 10 Hz loop to about 2 Hz. The loop only leaves the
+    newest overlay here (``set_texts``, ``set_figures``, as the viewer's); the thread passes it
+    on, dropping any older one it has not passed on yet (the viewer shows the newest).
+    ``close`` passes on the last one and waits for the thread."""
+
+    def __init__(self, viewer):
+        self.viewer = viewer
+        self._pending: dict = {}
+        self._closed = False
+        self._cv = threading.Condition()
+        self._thread = threading.Thread(target=self._run, name="interact-overlay", daemon=True)
+        self._thread.start()
+
+    @property
+    def viewport(self):
+        return self.viewer.viewport
+
+    def set_texts(self, texts) -> None:
+        self._put("texts", texts)
+
+    def set_figures(self, figures) -> None:
+        self._put("figures", figures)
+
+    def _put(self, key: str, value) -> None:
+        with self._cv:
+            self._pending[key] = value
+            self._cv.notify()
+
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                while not self._pending and not self._closed:
+                    self._cv.wait()
+                if not self._pending:
+                    return
+                items, self._pending = self._pending, {}
+            try:
+                if "texts" in items:
+                    self.viewer.set_texts(items["texts"])
+                if "figures" in items:
+                    self.viewer.set_figures(items["figures"])
+            except Exception:  # noqa: BLE001 - the window was closed under it: nothing left to draw on
+                return
+
+    def close(self, timeout: float = 5.0) -> None:
+        with self._cv:
+            self._closed = True
+            self._cv.notify()
+        self._thread.join(timeout)
+
+
 class Overlay:
     """w, E_r, the excess torque and the force, as text and two figures over the viewer: the
     E_r the regulator reads (``regulator_input``: the window-mean E_r, or its online form
@@ -313,8 +371,9 @@ class _InteractHooks(StepHooks):
     """What ``interact`` adds to the episode's step: the script's drag and the grab points
     before the physics, where the person pushed in the row, and the overlay."""
 
-    def __init__(self, viewer, human: PerturbationHuman, overlay: Overlay, on_step=None):
+    def __init__(self, viewer, human: PerturbationHuman, overlay: Overlay, on_step=None, sender=None):
         self.viewer, self.human, self.overlay, self.on_step = viewer, human, overlay, on_step
+        self.sender = sender or viewer  # where the overlay goes (an OverlaySender: off the loop)
 
     def before_env_step(self, t: int, sim) -> None:
         if self.on_step is not None:
@@ -325,7 +384,7 @@ class _InteractHooks(StepHooks):
         row.update(_where_pushed(row, self.human))
 
     def after_row(self, row: dict) -> None:
-        self.overlay.update(self.viewer, row, np.linalg.norm(np.reshape(row["human_force_vec"], (2, 3)), axis=1))
+        self.overlay.update(self.sender, row, np.linalg.norm(np.reshape(row["human_force_vec"], (2, 3)), axis=1))
 
 
 def run_interactive(task, model_path, out_path, policy: str = "adaptive", seed: int = 0, steps: int | None = None,
@@ -375,12 +434,14 @@ def run_interactive(task, model_path, out_path, policy: str = "adaptive", seed: 
     ended = ""
     t0 = time.perf_counter()
     ep.open_log()
+    sender = None
     try:
         ep.reset()
         if own_viewer:
             viewer = launch_viewer(m, d)
         human.on_physics_step = ViewerLink(viewer, human, d, realtime=realtime)
-        ep.hooks = _InteractHooks(viewer, human, Overlay(task.regulation), on_step)
+        sender = OverlaySender(viewer)
+        ep.hooks = _InteractHooks(viewer, human, Overlay(task.regulation), on_step, sender)
         with StopFlag() as stop:
             while not ep.finished:
                 if stop.stopped:
@@ -401,6 +462,8 @@ def run_interactive(task, model_path, out_path, policy: str = "adaptive", seed: 
         ep.discard_log()
         raise
     finally:
+        if sender is not None:
+            sender.close()
         if own_viewer and viewer is not None:
             close_viewer(viewer)
     ep.close_log()
