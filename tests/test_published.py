@@ -24,7 +24,7 @@ PUBLISHED = (
 
 # Studies not yet run on the current code: their sections must be empty places (the two marker
 # lines), never hand-written figures. Remove a study from here once `torobo-sim study NAME` ran.
-NOT_RUN_YET = {"task1_sensitivity"}
+NOT_RUN_YET: set = set()
 
 
 def _heading_above(text: str, pos: int) -> str | None:
