@@ -47,10 +47,11 @@ def test_kernel_table_sets_before_beside_after(tmp_path):
         (d / "pvrnn.json").write_text(json.dumps({"pvrnn": fast}))
         (d / "loop.json").write_text(json.dumps({"loop": {"x_real_time": x}}))
     rows = {line.split(" | ")[0].lstrip("| "): line for line in docgen.kernel_table(bench).splitlines()}
-    assert rows["ER iteration, float64 (ms)"].endswith("| 0.4 | 0.3 | 0.75 |")
-    assert rows["ER iteration, float32 (ms; target <= 0.21)"].endswith("| - | 0.2 | - |")
-    assert rows["one Task 1 episode, float64 (x real time)"].endswith("| 6 | 8 | 1.33 |")
-    assert rows["training epoch, full BPTT (s; target <= 0.23)"].endswith("| - | - | - |")
+    assert rows["ER iteration, float64 (ms)"].endswith("| 0.4 | 0.3 | 0.75 | - |")
+    assert rows["ER iteration, float32 (ms)"].endswith("| - | 0.2 | - | <= 0.21: met |")
+    assert rows["one Task 1 episode, float64 (x real time)"].endswith("| 6 | 8 | 1.33 | - |")
+    assert rows["one Task 1 episode, float32 (x real time)"].endswith("| - | - | - | >= 15: - |")
+    assert rows["training epoch, full BPTT (s)"].endswith("| - | - | - | <= 0.23: - |")
 
 
 def test_every_benchmark_table_has_its_file():

@@ -43,25 +43,26 @@ from torobo_sim.errors import UserError
 
 BENCH_DIR = paths.ROOT / "docs" / "benchmarks"
 BEFORE_KERNEL = "before-kernel"  # under BENCH_DIR: the same suites run on the code before the float32 kernel
-# (figure, suite, key before, key after): before the change the fast path was float64 only, so
-# its batched and lockstep figures are float64; after, they are float32 (``fast_precision``)
+# (figure, suite, key before, key after, target): before the change the fast path was float64 only, so
+# its batched and lockstep figures are float64; after, they are float32 (``fast_precision``). A
+# target is (">=" or "<=", value) on the after figure, or None.
 KERNEL_ROWS = (
-    ("ER iteration, the fast path (ms; before float64, after float32)", "pvrnn", "fast_ms", "fast_ms"),
-    ("ER iteration, float64 (ms)", "pvrnn", "fast_ms", "fast_float64_ms"),
-    ("ER iteration, float32 (ms; target <= 0.21)", "pvrnn", None, "fast_ms"),
-    ("ER step, 30 iterations, float64 (ms)", "pvrnn", "er_step_ms", "er_step_ms"),
-    ("ER step, 30 iterations, float32 (ms)", "pvrnn", None, "er_step_float32_ms"),
-    ("4 models one step each, float64 (ms)", "pvrnn", "four_models_step_ms", "four_models_step_ms"),
-    ("batched ER step B = 4 over B = 1 (after: float32; target <= 2)", "pvrnn", "batched_ratio_to_1.4",
-     "batched_ratio_to_1.4"),
-    ("batched ER step B = 8 over B = 1 (after: float32; target <= 3)", "pvrnn", "batched_ratio_to_1.8",
-     "batched_ratio_to_1.8"),
-    ("training epoch, TBPTT-100 (s)", "pvrnn", "train_epoch_default_s", "train_epoch_default_s"),
-    ("training epoch, full BPTT (s; target <= 0.23)", "pvrnn", "train_epoch_full_bptt_s", "train_epoch_full_bptt_s"),
-    ("one Task 1 episode, float64 (x real time)", "loop", "x_real_time", "x_real_time"),
-    ("one Task 1 episode, float32 (x real time; target >= 15)", "loop", None, "x_real_time_float32"),
-    ("4 episodes in lockstep, each (after: float32; x real time; target >= 8)", "loop", "lockstep4_x_real_time",
-     "lockstep4_x_real_time"),
+    ("ER iteration, the fast path (ms; before float64, after float32)", "pvrnn", "fast_ms", "fast_ms", None),
+    ("ER iteration, float64 (ms)", "pvrnn", "fast_ms", "fast_float64_ms", None),
+    ("ER iteration, float32 (ms)", "pvrnn", None, "fast_ms", ("<=", 0.21)),
+    ("ER step, 30 iterations, float64 (ms)", "pvrnn", "er_step_ms", "er_step_ms", None),
+    ("ER step, 30 iterations, float32 (ms)", "pvrnn", None, "er_step_float32_ms", None),
+    ("4 models one step each, float64 (ms)", "pvrnn", "four_models_step_ms", "four_models_step_ms", None),
+    ("batched ER step B = 4 over B = 1 (after: float32)", "pvrnn", "batched_ratio_to_1.4", "batched_ratio_to_1.4",
+     ("<=", 2.0)),
+    ("batched ER step B = 8 over B = 1 (after: float32)", "pvrnn", "batched_ratio_to_1.8", "batched_ratio_to_1.8",
+     ("<=", 3.0)),
+    ("training epoch, TBPTT-100 (s)", "pvrnn", "train_epoch_default_s", "train_epoch_default_s", None),
+    ("training epoch, full BPTT (s)", "pvrnn", "train_epoch_full_bptt_s", "train_epoch_full_bptt_s", ("<=", 0.23)),
+    ("one Task 1 episode, float64 (x real time)", "loop", "x_real_time", "x_real_time", None),
+    ("one Task 1 episode, float32 (x real time)", "loop", None, "x_real_time_float32", (">=", 15.0)),
+    ("4 episodes in lockstep, each (after: float32; x real time)", "loop", "lockstep4_x_real_time",
+     "lockstep4_x_real_time", (">=", 8.0)),
 )
 BLOCK = re.compile(r"(<!-- generated: (?P<name>[\w-]+) -->\n)(?P<body>.*?)(<!-- end generated: (?P=name) -->)",
                    re.S)
@@ -194,18 +195,25 @@ def bench_table(suite: str, bench_dir: Path = BENCH_DIR) -> str:
 
 
 def kernel_table(bench_dir: Path = BENCH_DIR) -> str:
-    """``KERNEL_ROWS`` before (``bench_dir/BEFORE_KERNEL``) and after (``bench_dir``)."""
+    """``KERNEL_ROWS`` before (``bench_dir/BEFORE_KERNEL``) and after (``bench_dir``), and
+    whether the after figure meets its target."""
     sides = [{suite: dict(_leaves(_bench(suite, d))) for suite in ("pvrnn", "loop")}
              for d in (bench_dir / BEFORE_KERNEL, bench_dir)]
     rows = []
-    for label, suite, kb, ka in KERNEL_ROWS:
+    for label, suite, kb, ka, target in KERNEL_ROWS:
         vb = sides[0][suite].get(kb) if kb else None
         va = sides[1][suite].get(ka)
-        ratio = va / vb if isinstance(va, (int, float)) and isinstance(vb, (int, float)) and vb else None
+        num = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)  # noqa: E731
+        ratio = va / vb if num(va) and num(vb) and vb else None
+        met = "-"
+        if target is not None:
+            op, goal = target
+            met = f"{op} {goal:g}: " + ("-" if not num(va) else "met" if (va >= goal if op == ">=" else va <= goal)
+                                        else "not met")
         rows.append((label, "-" if vb is None else _num(vb), "-" if va is None else _num(va),
-                     "-" if ratio is None else f"{ratio:.2f}"))
+                     "-" if ratio is None else f"{ratio:.2f}", met))
     return (f"From `docs/benchmarks/{{pvrnn,loop}}.json` (after) and `docs/benchmarks/{BEFORE_KERNEL}/` (before):\n\n"
-            + _table(("figure", "before", "after", "after / before"), rows))
+            + _table(("figure", "before", "after", "after / before", "target"), rows))
 
 
 def pvrnn_profile(bench_dir: Path = BENCH_DIR) -> str:
