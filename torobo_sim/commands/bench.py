@@ -22,12 +22,11 @@ def run(args):
     import json
 
     from torobo_sim.fileio import atomic_write, check_output_path
+    from torobo_sim.runner.interact import has_display
 
     if args.json:
         check_output_path(args.json, args.force)  # before the benchmarks run
     results = {}
-    from torobo_sim.runner.interact import has_display
-
     for name in SUITES if args.which == "all" else (args.which,):
         if args.which == "all" and name in NEEDS_DISPLAY and not has_display():
             print(f"== bench {name}: skipped (no display; run it under xvfb-run) ==")
