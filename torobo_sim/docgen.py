@@ -223,7 +223,8 @@ def pvrnn_profile(bench_dir: Path = BENCH_DIR) -> str:
     data = _bench("pvrnn", bench_dir)
     roof, prof = data.get("roofline"), data.get("profile")
     if not roof or not prof:
-        raise UserError(f"{bench_dir / 'pvrnn.json'}: no 'roofline' and 'profile' (rerun torobo-sim bench pvrnn --json)")
+        raise UserError(f"{bench_dir / 'pvrnn.json'}: no 'roofline' and 'profile' (made by an older pvrnn benchmark: "
+                        "run it again into this file)")
     ms = {"float64": data["fast_float64_ms"], "float32": data["fast_ms"]}
     cpu = roof["cpu"]
     head = (f"From [`docs/benchmarks/pvrnn.json`](benchmarks/pvrnn.json): {_cell(cpu['model'])}, SIMD "

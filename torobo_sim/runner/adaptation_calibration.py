@@ -1,7 +1,7 @@
 """Online adaptation's constants by rule (docs/calibration.md, "Online adaptation").
 
-On the calibration seed (100, never an evaluation seed): the novel-primitive task
-(``tasks/novel_primitive.toml``, its whole schedule), every PFSM model, policy adaptive, gate
+On the calibration seed (100, never an evaluation seed): the task given (the rule's is the
+novel-primitive task, docs/calibration.md; its whole schedule), every model of its data, policy adaptive, gate
 ``always`` (the gate that learns most), N and delta at their values fixed a priori (the
 parameters' defaults). Candidates (eta, lambda) in the revision's order, the first accepted is
 taken: a candidate is accepted when every model's adapted weights are within the "does not
@@ -14,7 +14,7 @@ plays no part in the choice.
   settle where the anchor balances the data, whatever eta);
 - revision 2: lambda in ``ANCHORS``, weakest first, at eta = ``REV2_ETA``.
 
-    .venv/bin/python -m torobo_sim.runner.adaptation_calibration --revision 2 --out runs/calibrate/adaptation
+    .venv/bin/python -m torobo_sim.runner.adaptation_calibration TASK --revision 2 --out runs/calibrate/adaptation
 
 writes ``adaptation_rev<N>.json`` (the record) into ``--out``; the chosen constants then go into
 ``studies/adaptation.toml`` (every condition's ``set``), with the record copied to
@@ -32,7 +32,6 @@ from torobo_sim import paths
 from torobo_sim.errors import UserError
 
 SEED = 100
-TASK = "novel_primitive"
 POLICY = "adaptive"
 GATE = "always"
 ETAS = (0.3, 0.1, 0.03, 0.01, 0.003)  # revision 1: eta, at the a-priori lambda = 1
@@ -74,14 +73,14 @@ def logged_record(path) -> dict:
     return decode_record(rec)
 
 
-def calibrate_adaptation(work, revision: int = 2, models=None) -> dict:
+def calibrate_adaptation(task_name: str, work, revision: int = 2, models=None) -> dict:
     """Run (or reuse) the rule's runs into ``work``, candidate by candidate until one is
     accepted; returns the rule's record (every candidate tried, each model's verdict, the
     chosen constants or None)."""
     from torobo_sim.env.task import load_task
     from torobo_sim.runner.calibration import run_once
 
-    task = load_task(TASK)
+    task = load_task(task_name)
     models = sorted(paths.MODELS_DIR.glob(f"{task.data}_seed*.pt")) if models is None else [Path(m) for m in models]
     if not models:
         raise UserError(f"no models/{task.data}_seed*.pt to calibrate on")
@@ -115,11 +114,12 @@ def calibrate_adaptation(work, revision: int = 2, models=None) -> dict:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m torobo_sim.runner.adaptation_calibration",
                                 description=__doc__.split("\n\n")[0])
+    p.add_argument("task", help="the rule's task (docs/calibration.md: the novel-primitive task's file or name)")
     p.add_argument("--revision", type=int, default=2, help="the rule's revision (default: 2, the anchor)")
     p.add_argument("--out", required=True, help="folder of the rule's runs and its record adaptation_rev<N>.json")
     args = p.parse_args(argv)
     try:
-        rec = calibrate_adaptation(args.out, args.revision)
+        rec = calibrate_adaptation(args.task, args.out, args.revision)
     except UserError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
