@@ -30,8 +30,9 @@ from pathlib import Path
 
 from torobo_sim import paths
 from torobo_sim.errors import UserError
+from torobo_sim.runner.calibration import CAL_SEEDS
 
-SEED = 100
+SEED = CAL_SEEDS[0]  # the calibration seed (100), never an evaluation seed
 POLICY = "adaptive"
 GATE = "always"
 ETAS = (0.3, 0.1, 0.03, 0.01, 0.003)  # revision 1: eta, at the a-priori lambda = 1

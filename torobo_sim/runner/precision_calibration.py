@@ -29,8 +29,9 @@ import numpy as np
 
 from torobo_sim import paths
 from torobo_sim.errors import UserError
+from torobo_sim.runner.calibration import CAL_SEEDS
 
-SEED = 100
+SEED = CAL_SEEDS[0]  # the calibration seed (100), never an evaluation seed
 POLICY = "fixed-high"
 ACCEPT_POLICY = "adaptive"
 ACCEPT_STEPS = 600  # stage 2: two blocks of Task 1 (200 free-generation, 400 interaction steps)
