@@ -345,7 +345,10 @@ def test_replay_onto_a_full_disk_ends_with_one_line_and_leaves_nothing(a_log, tm
 
 
 REPLAY_SLOW = """
-import sys, time
+import signal, sys, time
+# SIGINT deliverable whatever this test's parent inherited (a shell's background job starts with
+# SIGINT ignored, and Python then installs no handler): what is tested is what replay does on it
+signal.signal(signal.SIGINT, signal.default_int_handler)
 from torobo_sim.replay import recording
 real = recording.log_run
 def slow(rec, path, *args):  # a long replay: the recording is encoded, then much more would follow
