@@ -5,11 +5,12 @@ speed reads as a fraction of what this CPU can do (``bench pvrnn --json``'s ``ro
   register-resident loop of independent FMAs (``acc[j] = acc[j] * a + b`` over K accumulators,
   vectorised at the SIMD width numba compiles for this CPU, FMA contraction allowed). Several K
   are tried (too few accumulators leave the FMA units waiting on latency or are compiled to
-  scalar code, too many spill registers); the best repeat of the best K is the peak. It is a measured roof, not the data
-  sheet's: on a loaded or throttled core it is lower, which is the point of measuring it in the
+  scalar code, too many spill registers); the best repeat of the best K is the peak. It is a
+  measured roof, not the data sheet's: on a loaded or throttled core it is lower, which is the point of measuring it in the
   same run as the kernel.
-- ``er_iteration_macs(config, T)``: the multiply-adds of one ER iteration (forward, backward
-  with respect to A, Adam), counted from the model's sizes.
+- ``er_iteration_macs(config, T)``: the multiply-adds of one ER iteration (forward and backward
+  with respect to A; Adam's element-wise update is not multiply-adds), counted from the
+  model's sizes.
 - ``cpu()``: the CPU model, its SIMD flags and numba's (LLVM's) target.
 """
 
