@@ -11,9 +11,16 @@ real time (10 Hz: 3,000 steps are 300 s of interaction), on the CPUs the process
   times it (episodes x real time per core); ``lockstep4_x_real_time`` is the B = 4 figure;
 - ``precision_cost_ratio``: the precision-aware rule (``PRECISION_AWARE``: the sensory-precision
   estimate, the precision-weighted E_r and error regression, docs/method.md, section 8) against
-  the study's rule, the same episode (ideal sensors) alternated ``PRECISION_REPS`` times in one
-  process: the median wall time of the one over the median of the other
-  (``precision_side_by_side``; the goal is at most 1.05).
+  the study's rule, per network step (``precision_side_by_side``; the goal is at most 1.05);
+- ``adaptation_cost_ratio``: online adaptation with its gate open at every step
+  (``ADAPTATION_OPEN``: gate ``always``, docs/method.md, section 8, "Online adaptation") against
+  the gate ``off``, per network step (``adaptation_side_by_side``; the goal is at most 1.5).
+
+Both ratios come from ``side_by_side``: the same episode (ideal sensors) under each setting,
+alternated ``SIDE_BY_SIDE_REPS`` times in one process after a warm-up run of each, each timed
+over its network steps alone (``Episode.step``; building the parts and closing the log, where an
+adapted run scores its weights and writes its checkpoint, are once per run, not per step): the
+median of the one over the median of the other.
 """
 
 from __future__ import annotations
@@ -25,33 +32,61 @@ from pathlib import Path
 
 LOCKSTEP_PRECISION = "float32"  # the ER precision of the float32 episode and the lockstep figures
 PRECISION_AWARE = {"regulation.precision_weighted": True, "inference.precision_weighted": True}
-PRECISION_REPS = 5  # alternations of the side-by-side comparison (3 with --quick)
+ADAPTATION_OPEN = {"inference.adapt_gate": "always"}  # the gate open at every step (its cost, not its constants)
+SIDE_BY_SIDE_REPS = 5  # alternations of a side-by-side comparison (3 with --quick)
 
 
-def precision_side_by_side(steps: int, reps: int = PRECISION_REPS, model=None) -> dict:
-    """The study's rule and the precision-aware rule on the same Task 1 episode (seed 0,
-    adaptive, ``steps`` steps, logged), alternated ``reps`` times after one warm-up run of
-    each (numba and the log writer compiled/loaded): the per-run wall times, their medians
-    and ``ratio`` = median(precision-aware) / median(study)."""
+def timed_steps(task, model, steps: int, out_path: Path, overrides: dict) -> float:
+    """Wall time of the network steps of one episode (model ``model``, adaptive, seed 0,
+    ``steps`` steps, logged to ``out_path``): the loop of ``Episode.step`` alone."""
+    from torobo_sim.runner.episode import build_episode
+
+    ep = build_episode(task, model, policy="adaptive", seed=0, steps=steps, out_path=out_path, force=True,
+                       overrides=overrides)
+    ep.open_log(())
+    try:
+        ep.reset()
+        t0 = time.perf_counter()
+        while not ep.finished:
+            ep.step()
+        wall = time.perf_counter() - t0
+    finally:
+        ep.close_log()
+    return wall
+
+
+def side_by_side(settings: dict, steps: int, reps: int = SIDE_BY_SIDE_REPS, model=None) -> dict:
+    """The same Task 1 episode under each of ``settings`` (name -> overrides; the first is the
+    baseline), alternated ``reps`` times after one warm-up run of each (numba and the log
+    writer compiled/loaded), each timed by ``timed_steps``: the per-run wall times, their
+    medians and ``ratio`` = median(second) / median(first)."""
     import statistics
 
     from torobo_sim import paths
     from torobo_sim.env.task import default_task
-    from torobo_sim.runner.closed_loop import run_episode
 
     task = default_task()
     model = model or paths.MODELS_DIR / f"{task.data}_seed0.pt"
-    walls = {"study": [], "precision": []}
+    walls = {name: [] for name in settings}
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(reps + 1):
-            for rule, overrides in (("study", {}), ("precision", PRECISION_AWARE)):
-                t0 = time.perf_counter()
-                run_episode(task, model, policy="adaptive", seed=0, steps=steps, out_path=Path(tmp) / f"{rule}.mcap",
-                            force=True, overrides=overrides)
+            for name, overrides in settings.items():
+                wall = timed_steps(task, model, steps, Path(tmp) / f"{name}.mcap", overrides)
                 if k:  # run 0 of each: the warm-up
-                    walls[rule].append(time.perf_counter() - t0)
-    med = {r: statistics.median(v) for r, v in walls.items()}
-    return {"steps": steps, "reps": reps, "walls_s": walls, "median_s": med, "ratio": med["precision"] / med["study"]}
+                    walls[name].append(wall)
+    med = {name: statistics.median(v) for name, v in walls.items()}
+    base, other = list(settings)
+    return {"steps": steps, "reps": reps, "walls_s": walls, "median_s": med, "ratio": med[other] / med[base]}
+
+
+def precision_side_by_side(steps: int, reps: int = SIDE_BY_SIDE_REPS, model=None) -> dict:
+    """The study's rule against the precision-aware rule (``side_by_side``)."""
+    return side_by_side({"study": {}, "precision": PRECISION_AWARE}, steps, reps, model)
+
+
+def adaptation_side_by_side(steps: int, reps: int = SIDE_BY_SIDE_REPS, model=None) -> dict:
+    """The gate off against online adaptation with the gate open at every step (``side_by_side``)."""
+    return side_by_side({"off": {}, "always": ADAPTATION_OPEN}, steps, reps, model)
 
 
 def run(quick: bool = False) -> dict:
@@ -84,14 +119,17 @@ def run(quick: bool = False) -> dict:
             run_lockstep(task, [models[b % len(models)] for b in range(B)], list(range(B)),
                          [Path(tmp) / f"lock{B}_{b}.mcap" for b in range(B)], steps=lock_steps, overrides=f32)
             lock[str(B)] = (lock_steps / 10.0) / (time.perf_counter() - t0)
-    prec = precision_side_by_side(100 if quick else 600, 3 if quick else PRECISION_REPS)
+    sbs_steps, sbs_reps = (100, 3) if quick else (600, SIDE_BY_SIDE_REPS)
+    prec = precision_side_by_side(sbs_steps, sbs_reps)
+    adapt = adaptation_side_by_side(sbs_steps, sbs_reps)
     sim_s = steps / 10.0
     out = {"steps": steps, "cpus": len(os.sched_getaffinity(0)), "wall_s": wall, "real_time_s": sim_s,
            "x_real_time": sim_s / wall, "ms_per_step": 1e3 * wall / steps, "log_bytes": size,
            "switches": res.switches, "x_real_time_float32": sim_s / wall32, "ms_per_step_float32": 1e3 * wall32 / steps,
            "lockstep_precision": LOCKSTEP_PRECISION, "lockstep_steps": lock_steps, "lockstep_x_real_time": lock,
            "lockstep_episodes_x_real_time": {b: int(b) * x for b, x in lock.items()},
-           "lockstep4_x_real_time": lock["4"], "precision_cost_ratio": prec["ratio"], "precision_side_by_side": prec}
+           "lockstep4_x_real_time": lock["4"], "precision_cost_ratio": prec["ratio"], "precision_side_by_side": prec,
+           "adaptation_cost_ratio": adapt["ratio"], "adaptation_side_by_side": adapt}
     print(f"{task.name}, {steps} steps, model {model.name}, adaptive, default ER settings, {out['cpus']} CPU(s)")
     print(f"  wall {wall:.1f} s for {sim_s:.0f} s of interaction: {out['x_real_time']:.1f}x real time "
           f"({out['ms_per_step']:.1f} ms per step; goal >= 15x), log {size / 1e6:.1f} MB")
@@ -103,4 +141,6 @@ def run(quick: bool = False) -> dict:
     print(f"  precision-aware rule against the study's, {prec['steps']} steps, {prec['reps']} alternations: median "
           f"{prec['median_s']['precision']:.2f} s against {prec['median_s']['study']:.2f} s, ratio {prec['ratio']:.3f} "
           "(goal <= 1.05)")
+    print(f"  online adaptation, gate open every step, against the gate off: median {adapt['median_s']['always']:.2f} s "
+          f"against {adapt['median_s']['off']:.2f} s, ratio {adapt['ratio']:.3f} (goal <= 1.5)")
     return out
