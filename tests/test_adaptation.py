@@ -12,6 +12,7 @@ import torch
 from mcap.reader import make_reader
 
 from torobo_sim import paths
+from torobo_sim.cli import main
 from torobo_sim.errors import UserError
 from torobo_sim.fileio import sha256_file
 from torobo_sim.logs import schema
@@ -163,6 +164,10 @@ def test_gate_off_is_the_study_and_a_run_with_a_gate_leaves_its_adapted_model(tm
     ep = build_episode("task1", ck, seed=0, steps=5)  # run --model takes it
     assert ep.er.model.state_dict()["w_out.bias"].dtype == torch.float64
     assert ep.adaptation is None
+    tuned = tmp_path / "tuned.pt"  # and train --init
+    assert main(["train", "--data", "pfsm", "--seed", "0", "--init", str(ck), "--epochs", "1", "--out", str(tuned),
+                 "--no-progress"]) == 0
+    assert load_model(tuned)[1]["data"] == "pfsm"
     with pytest.raises(UserError, match="needs a model trained on 'task3'"):
         build_episode("task3", ck, seed=0, steps=5)
 
