@@ -169,9 +169,7 @@ def test_report_contains_every_table_and_figure(experiment, tmp_path):
     assert set(res["kpca"]) == {"task1+task2", "task3"}
     assert res["kpca"]["task1+task2"]["tasks"] == ["task1", "task2"]
     assert res["signature"]["task1"]["excess_torque"] == "holds"
-    # refuses to overwrite without --force
-    assert main(["analyze", str(experiment / "runs"), "--out", str(out)]) == 2
-    assert main(["analyze", str(experiment / "runs"), "--out", str(out), "--force"]) == 0
+    assert main(["analyze", str(experiment / "runs"), "--out", str(out)]) == 2  # refuses to overwrite
 
 
 def test_statement_names_effects_that_do_not_hold(tmp_path):
@@ -183,6 +181,10 @@ def test_statement_names_effects_that_do_not_hold(tmp_path):
     report = (tmp_path / "out" / "report.md").read_text()
     assert set(res["signature"]["task3"].values()) == {"not shown"}  # every CI includes zero
     assert "includes zero" in report
+    # an existing analysis is replaced only with --force (the full set's test checks the refusal)
+    (tmp_path / "out" / "report.md").write_text("old")
+    assert main(["analyze", str(folder), "--out", str(tmp_path / "out"), "--force"]) == 0
+    assert (tmp_path / "out" / "report.md").read_text() == report
 
 
 # --- bad inputs -------------------------------------------------------------------------
