@@ -207,3 +207,30 @@ def test_the_constants_rule_tries_its_revisions_candidates_in_order():
     assert all(eta * lam < 2 for eta, lam in rev2)  # the anchor's pull is stable at every candidate
     with pytest.raises(UserError, match="no revision 3"):
         rule.candidates(3)
+
+
+def test_the_forgetting_table_on_hand_made_rows():
+    """Each gate's row: how much it adapted (gate-open share, drift, means across models), the
+    paired quality changes and the tolerance's verdict; regulated against always paired by run."""
+    from torobo_sim.analysis.study_tables import adaptation_forgetting_lines
+
+    def row(model, gate, updates, fit_after, period=20):
+        q0 = {"fit_fraction": 0.9, "mean_tv": 0.1, "period": 20}
+        rec = {"updates": updates, "steps": 100, "weight_drift": 0.01 * updates,
+               "source_quality": q0, "adapted_quality": dict(q0, fit_fraction=fit_after, period=period)}
+        return {"task": "novel_primitive", "model": model, "policy": "adaptive", "seed": 0, "gate": gate,
+                "adaptation": rec}
+
+    rows = [row(f"m{i}", "always", 100, 0.7 + 0.01 * i, period=20 + i) for i in range(4)]
+    rows += [row(f"m{i}", "regulated", 40 + 10 * i, 0.88 - 0.01 * i) for i in range(4)]
+    rows.append(dict(row("m0", "off", 0, 0.9), adaptation=None))  # the gate off: no record, no row
+    lines = adaptation_forgetting_lines(rows)
+    always, regulated, between = (next(line for line in lines if f"| {c} |" in line)
+                                  for c in ("always − source", "regulated − source", "regulated − always"))
+    cells = [c.strip() for c in always.split("|")[1:-1]]
+    assert cells[2:4] == ["1", "1"] and cells[4].startswith("-0.185 [")  # every step open; fit 0.9 -> 0.715
+    assert cells[6:8] == ["20, 21, 22, 23", "no"]  # period 23 is off the bar
+    cells = [c.strip() for c in regulated.split("|")[1:-1]]
+    assert cells[2:4] == ["0.55", "0.55"] and cells[4].startswith("-0.035 [") and cells[7] == "yes"
+    assert [c.strip() for c in between.split("|")[1:-1]][4].startswith("0.15 [")
+    assert len(lines) == 5

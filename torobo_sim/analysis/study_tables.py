@@ -419,14 +419,17 @@ def adaptation_prediction_lines(rows) -> list[str]:
 
 
 def adaptation_forgetting_lines(rows) -> list[str]:
-    """Per task and gate with adaptation on: the adapted model's free-generation quality
-    (``motion.quality.evaluate_model``, from each log's ``adaptation`` record) against its
-    source model's, paired by model (seeds averaged), and regulated against always; the
-    tolerance of docs/calibration.md applied (``motion.quality.forgetting_within``)."""
+    """Per task and gate with adaptation on: how much it adapted (the share of steps the gate
+    was open, updates / steps, and the final ||theta - theta_0||, means across models), the
+    adapted model's free-generation quality (``motion.quality.evaluate_model``, from each log's
+    ``adaptation`` record) against its source model's, paired by model (seeds averaged), and
+    regulated against always; the tolerance of docs/calibration.md applied
+    (``motion.quality.forgetting_within``)."""
     from torobo_sim.motion.quality import forgetting_within
 
-    L = ["| task | comparison | fit fraction change [95% CI] | mean TV change [95% CI] | periods of the adapted | "
-         "within the tolerance? | models |", "|---|---|---|---|---|---|---|"]
+    L = ["| task | comparison | gate open (share of steps) | weight drift | fit fraction change [95% CI] | "
+         "mean TV change [95% CI] | periods of the adapted | within the tolerance? | models |",
+         "|---|---|---|---|---|---|---|---|---|"]
     q = lambda r, side, key: float(r["adaptation"][side][key])  # noqa: E731
     on = [r for r in rows if r["adaptation"] is not None and r["policy"] == ADAPTIVE]
     for task in sorted({r["task"] for r in on}):
@@ -439,8 +442,12 @@ def adaptation_forgetting_lines(rows) -> list[str]:
             tv, _ = _paired(sel, lambda r: q(r, "adapted_quality", "mean_tv"), lambda r: q(r, "source_quality", "mean_tv"))
             periods = sorted({int(r["adaptation"]["adapted_quality"]["period"]) for r in sel})
             ok = forgetting_within(fit["mean"], tv["mean"], periods)
-            L.append(f"| {task} | {gate} − source | {fmt_ci(fit, 3)} | {fmt_ci(tv, 3)} | "
-                     f"{', '.join(map(str, periods))} | {'yes' if ok else 'no'} | {len(models)} |")
+            share = _by_model(sel, lambda r: r["adaptation"]["updates"] / r["adaptation"]["steps"])
+            open_share = np.mean(list(share.values()))
+            drift = np.mean(list(_by_model(sel, lambda r: r["adaptation"]["weight_drift"]).values()))
+            L.append(f"| {task} | {gate} − source | {fmt(open_share, 2)} | {fmt(drift, 3)} | "
+                     f"{fmt_ci(fit, 3)} | {fmt_ci(tv, 3)} | {', '.join(map(str, periods))} | {'yes' if ok else 'no'} | "
+                     f"{len(models)} |")
         reg = [r for r in on if r["task"] == task and r["gate"] == "regulated"]
         alw = {(r["model"], str(r["seed"])): r for r in on if r["task"] == task and r["gate"] == "always"}
         pairs = [(r, alw[(r["model"], str(r["seed"]))]) for r in reg if (r["model"], str(r["seed"])) in alw]
@@ -450,9 +457,9 @@ def adaptation_forgetting_lines(rows) -> list[str]:
                                   lambda r: q(r["other"], "adapted_quality", "fit_fraction"))
             tv, _ = _paired(both, lambda r: q(r, "adapted_quality", "mean_tv"),
                             lambda r: q(r["other"], "adapted_quality", "mean_tv"))
-            L.append(f"| {task} | regulated − always | {fmt_ci(fit, 3)} | {fmt_ci(tv, 3)} | | | {len(models)} |")
+            L.append(f"| {task} | regulated − always | | | {fmt_ci(fit, 3)} | {fmt_ci(tv, 3)} | | | {len(models)} |")
     if len(L) == 2:
-        L.append("| (no run with adaptation on) | | | | | | |")
+        L.append("| (no run with adaptation on) | | | | | | | | |")
     return L
 
 
