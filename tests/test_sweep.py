@@ -212,6 +212,9 @@ def _marked(marker: str) -> list[int]:
     return pids
 
 
+SIGTERM_GRACE_S = 30  # how long the stopped processes may take to be gone
+
+
 def test_sigterm_to_experiment_stops_it_and_the_rerun_completes_the_rest(local_ray, tmp_path, capsys):
     out = tmp_path / "exp"
     args = ["experiment", "task1", "--models", MODELS[0], "--policies", "adaptive,fixed-high", "--seeds", "0,1",
@@ -234,12 +237,14 @@ def test_sigterm_to_experiment_stops_it_and_the_rerun_completes_the_rest(local_r
     time.sleep(0.5)
     proc.send_signal(signal.SIGTERM)
     t0 = time.monotonic()
-    while _marked(marker) and time.monotonic() - t0 < 10:
+    # the driver and its Ray wind down within seconds on an idle machine; the bound leaves room
+    # for a loaded one (the suite's other worker on the same cores)
+    while _marked(marker) and time.monotonic() - t0 < SIGTERM_GRACE_S:
         time.sleep(0.2)
     left = _marked(marker)
     for pid in left:  # (cleanup only; the assertion below fails the test)
         os.kill(pid, signal.SIGKILL)
-    assert not left, f"processes left 10 s after SIGTERM: {left}"
+    assert not left, f"processes left {SIGTERM_GRACE_S} s after SIGTERM: {left}"
     _out, err = proc.communicate()
     assert proc.returncode == 130, err[-2000:]
     logs = sorted(out.glob("*.mcap"))

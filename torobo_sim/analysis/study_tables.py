@@ -110,7 +110,7 @@ def operators(results: dict, study) -> str:
     from torobo_sim.analysis.reproduction import EFFECTS
 
     heads = [h for _k, h, _d in OPERATOR_COLUMNS]
-    L = [_made_by(study), "",
+    L = ["### More operators: a population of drawn operators", "", _made_by(study), "",
          "| operator | " + " | ".join(heads) + " | " + " | ".join(name for name, _m in EFFECTS) + " |",
          "|---|" + "---|" * (len(heads) + len(EFFECTS))]
     counts = {name: 0 for name, _m in EFFECTS}
@@ -251,7 +251,7 @@ def precision_faults(results: dict, study) -> str:
     labels = {}
     for cname in results:
         labels.setdefault(_pf_fault_rule(cname)[0], _label(study, cname).split(",")[0])
-    L = [_made_by(study), "",
+    L = ["### Sensory precision: every sensor fault under both rules", "", _made_by(study), "",
          "Adaptive policy; mean [95 % CI] across models (a model's seeds averaged first). Rules: *study* the "
          "study's E_r; *precision* the precision-aware rule (precision-weighted E_r and error regression, "
          "docs/method.md, section 8). Specificity: precision-aware free-generation low-w share minus its "
@@ -496,7 +496,7 @@ def adaptation(results: dict, study) -> str:
     from torobo_sim.motion import quality
 
     rows = _adaptation_runs(results)
-    L = [_made_by(study), "",
+    L = ["### Online adaptation of the generative model", "", _made_by(study), "",
          "**Prospective prediction error, first vs last third of the session** (adaptive policy; a model's seeds "
          "averaged first, 95 % CI across models):", ""]
     L += adaptation_prediction_lines(rows)
