@@ -199,11 +199,11 @@ def kernel_table(bench_dir: Path = BENCH_DIR) -> str:
     whether the after figure meets its target."""
     sides = [{suite: dict(_leaves(_bench(suite, d))) for suite in ("pvrnn", "loop")}
              for d in (bench_dir / BEFORE_KERNEL, bench_dir)]
+    num = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)  # noqa: E731
     rows = []
     for label, suite, kb, ka, target in KERNEL_ROWS:
         vb = sides[0][suite].get(kb) if kb else None
         va = sides[1][suite].get(ka)
-        num = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)  # noqa: E731
         ratio = va / vb if num(va) and num(vb) and vb else None
         met = "-"
         if target is not None:

@@ -18,9 +18,9 @@ real time (10 Hz: 3,000 steps are 300 s of interaction), on the CPUs the process
 
 Both ratios come from ``side_by_side``: the same episode (ideal sensors) under each setting,
 alternated ``SIDE_BY_SIDE_REPS`` times in one process after a warm-up run of each, each timed
-over its network steps alone (``Episode.step``; building the parts and closing the log, where an
-adapted run scores its weights and writes its checkpoint, are once per run, not per step): the
-median of the one over the median of the other.
+over its network steps alone (``EpisodeResult.steps_s``; building the parts and closing the
+log, where an adapted run scores its weights and writes its checkpoint, are once per run, not
+per step): the median of the one over the median of the other.
 """
 
 from __future__ import annotations
@@ -36,34 +36,16 @@ ADAPTATION_OPEN = {"inference.adapt_gate": "always"}  # the gate open at every s
 SIDE_BY_SIDE_REPS = 5  # alternations of a side-by-side comparison (3 with --quick)
 
 
-def timed_steps(task, model, steps: int, out_path: Path, overrides: dict) -> float:
-    """Wall time of the network steps of one episode (model ``model``, adaptive, seed 0,
-    ``steps`` steps, logged to ``out_path``): the loop of ``Episode.step`` alone."""
-    from torobo_sim.runner.episode import build_episode
-
-    ep = build_episode(task, model, policy="adaptive", seed=0, steps=steps, out_path=out_path, force=True,
-                       overrides=overrides)
-    ep.open_log(())
-    try:
-        ep.reset()
-        t0 = time.perf_counter()
-        while not ep.finished:
-            ep.step()
-        wall = time.perf_counter() - t0
-    finally:
-        ep.close_log()
-    return wall
-
-
 def side_by_side(settings: dict, steps: int, reps: int = SIDE_BY_SIDE_REPS, model=None) -> dict:
     """The same Task 1 episode under each of ``settings`` (name -> overrides; the first is the
     baseline), alternated ``reps`` times after one warm-up run of each (numba and the log
-    writer compiled/loaded), each timed by ``timed_steps``: the per-run wall times, their
-    medians and ``ratio`` = median(second) / median(first)."""
+    writer compiled/loaded), each timed over its network steps (``EpisodeResult.steps_s``): the
+    per-run wall times, their medians and ``ratio`` = median(second) / median(first)."""
     import statistics
 
     from torobo_sim import paths
     from torobo_sim.env.task import default_task
+    from torobo_sim.runner.closed_loop import run_episode
 
     task = default_task()
     model = model or paths.MODELS_DIR / f"{task.data}_seed0.pt"
@@ -71,9 +53,10 @@ def side_by_side(settings: dict, steps: int, reps: int = SIDE_BY_SIDE_REPS, mode
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(reps + 1):
             for name, overrides in settings.items():
-                wall = timed_steps(task, model, steps, Path(tmp) / f"{name}.mcap", overrides)
+                res = run_episode(task, model, policy="adaptive", seed=0, steps=steps,
+                                  out_path=Path(tmp) / f"{name}.mcap", force=True, overrides=overrides)
                 if k:  # run 0 of each: the warm-up
-                    walls[name].append(wall)
+                    walls[name].append(res.steps_s)
     med = {name: statistics.median(v) for name, v in walls.items()}
     base, other = list(settings)
     return {"steps": steps, "reps": reps, "walls_s": walls, "median_s": med, "ratio": med[other] / med[base]}

@@ -26,6 +26,7 @@ class EpisodeResult:
     wall_s: float
     switches: int
     summary: dict = field(default_factory=dict)
+    steps_s: float = float("nan")  # of wall_s, the network steps alone (run_steps)
 
 
 def run_steps(ep: Episode, stop) -> None:
@@ -59,7 +60,9 @@ def run_episode(task, model_path, policy: str = "adaptive", seed: int = 0, steps
         ep.reset()
         with StopFlag() as flag:
             either = _EitherStop(flag, stop)
+            t_steps = time.perf_counter()
             run_steps(ep, either)
+            steps_s = time.perf_counter() - t_steps
             interrupted = either.stopped and not ep.finished
             if interrupted:
                 ep.mark_interrupted("signal" if either.signal_name else "stopped", either.signal_name or "")
@@ -68,7 +71,7 @@ def run_episode(task, model_path, policy: str = "adaptive", seed: int = 0, steps
         raise
     ep.close_log()
     return EpisodeResult(path=ep.out_path, steps=ep.done, interrupted=interrupted,
-                         wall_s=time.perf_counter() - t0, switches=ep.switches)
+                         wall_s=time.perf_counter() - t0, switches=ep.switches, steps_s=steps_s)
 
 
 def run_lockstep(task, model_paths: list, seeds: list, out_paths: list, policy="adaptive", steps: int | None = None,
