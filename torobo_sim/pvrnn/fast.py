@@ -37,6 +37,8 @@ from llvmlite import ir as llvm_ir
 from numba import types
 from numba.extending import intrinsic, overload
 
+from torobo_sim.pvrnn.simd import acc_vec_mat as _acc_vec_mat  # out += v @ M, outputs in registers
+
 NJ = dict(cache=True, fastmath=False, nogil=True, boundscheck=False, error_model="numpy")
 INLINE = dict(cache=True, fastmath=False, inline="always", error_model="numpy")
 
@@ -83,29 +85,53 @@ class Weights(NamedTuple):
     bo: np.ndarray   # (O,)
 
     @classmethod
-    def from_model(cls, model, dtype=np.float64) -> "Weights":
-        def n(t):
-            return np.ascontiguousarray(t.detach().cpu().double().numpy().astype(dtype))
+    def from_model(cls, model, dtype=np.float64, compact: bool = False) -> "Weights":
+        """The model's weights for kernels computing in ``dtype``. ``compact``: where ``dtype`` is
+        float64 and every weight is a float32 value (the shipped models are trained and saved in
+        float32), the weight matrices are stored in float32 (biases and tau stay in ``dtype``).
+        The kernels widen each element to float64 as they read it, which is exact, so every result
+        is bit for bit that of float64 storage, with half the bytes to load (the recurrence's
+        weights then fit the L1 cache: docs/fast_path.md, "Where the time goes")."""
+        storage = np.float32 if compact and dtype == np.float64 and _float32_valued(model) else dtype
+
+        def n(t, as_=dtype):
+            return np.ascontiguousarray(t.detach().cpu().double().numpy().astype(as_))
         c = model.config
         others = (model.w_top_down, model.w_bottom_up)  # into the bottom from the top, into the top from the bottom
         layers, a0, e0 = [], 0, 0
         for l, Z in enumerate(c.z_sizes):
-            W = np.concatenate([n(model.w_dd[l].weight), n(model.w_zd[l].weight), n(others[l].weight)], 1)
-            P = np.concatenate([n(model.prior_mu[l].weight), n(model.prior_sigma[l].weight)], 0)
+            W = np.concatenate([n(model.w_dd[l].weight, storage), n(model.w_zd[l].weight, storage),
+                                n(others[l].weight, storage)], 1)
+            P = np.concatenate([n(model.prior_mu[l].weight, storage), n(model.prior_sigma[l].weight, storage)], 0)
             p = np.concatenate([n(model.prior_mu[l].bias), n(model.prior_sigma[l].bias)])
             layers.append(Layer(W, _padded(W.T), _padded(W), n(model.w_dd[l].bias), P, _padded(P), np.ascontiguousarray(P.T), p,
                                 dtype(c.taus[l]), a0, e0))
             a0, e0 = a0 + 2 * Z, e0 + Z
-        Wo = n(model.w_out.weight)
+        Wo = n(model.w_out.weight, storage)
         return cls(tuple(layers), Wo, _padded(Wo), np.ascontiguousarray(Wo.T), n(model.w_out.bias))
 
     @property
     def dtype(self):
+        """The kernels' arithmetic type."""
         return self.bo.dtype.type
+
+    @property
+    def storage(self):
+        """The weight matrices' type: ``dtype``, or float32 under ``compact`` storage."""
+        return self.Wo.dtype.type
 
     @property
     def O(self) -> int:  # noqa: E743 - the output size, as in the kernels
         return self.bo.shape[0]
+
+
+def _float32_valued(model) -> bool:
+    """Whether every weight of ``model`` is exactly a float32 value."""
+    for p in model.parameters():
+        v = p.detach().cpu().double().numpy()
+        if not np.array_equal(v.astype(np.float32).astype(np.float64), v):
+            return False
+    return True
 
 
 class LayerBuffers(NamedTuple):
@@ -247,23 +273,6 @@ def _tanh_row(h, d, n, one):
     """d[:n] = tanh(h[:n]) (one loop of its own, so that it vectorises where exp does)."""
     for i in range(n):
         d[i] = _tanh(h[i], one)
-
-
-@nb.njit(**INLINE)
-def _acc_vec_mat(v, M, out, n_in, n_out):
-    """out[:n_out] += v[:n_in] @ M[:n_in, :n_out], four rows of M per pass (fewer loads and
-    stores of ``out``; the inner loop over the output index vectorises without fastmath)."""
-    j = 0
-    while j + 4 <= n_in:
-        v0 = v[j]; v1 = v[j + 1]; v2 = v[j + 2]; v3 = v[j + 3]
-        for i in range(n_out):
-            out[i] += M[j, i] * v0 + M[j + 1, i] * v1 + M[j + 2, i] * v2 + M[j + 3, i] * v3
-        j += 4
-    while j < n_in:
-        v0 = v[j]
-        for i in range(n_out):
-            out[i] += M[j, i] * v0
-        j += 1
 
 
 @nb.njit(**INLINE)
@@ -489,7 +498,7 @@ def _state_updates_backward(fw, buf, win):
     Wo = fw.Wop; gy = buf.gy; t0 = win.t0
     D1 = L1.b.shape[0]; D2 = L2.b.shape[0]; Z1 = gz1.shape[1]; Z2 = gz2.shape[1]; O = Wo.shape[0]
     D1p = d1.shape[1]; D2p = d2.shape[1]  # padded: the outputs of the products into d
-    f = Wo.dtype; one = f.type(1.0); zero = f.type(0.0)
+    f = gy.dtype; one = f.type(1.0); zero = f.type(0.0)
     gd1 = np.zeros(D1p, f); gd2 = np.zeros(D2p, f)  # dF/dd_t from the future (steps > t); padding 0
     gh1 = np.zeros(D1, f); gh2 = np.zeros(D2, f)  # dF/dh_{t+1} carried back through the leak
     nd1 = np.zeros(D1p, f); nd2 = np.zeros(D2p, f)  # dF/dd_{t-1} being accumulated at step t
@@ -624,9 +633,13 @@ class FastWindow:
     """The fast path for one model: loss, gradient and ER optimisation over a window."""
 
     def __init__(self, model, T_max: int = 100, dtype=np.float64):
-        self.fw = Weights.from_model(model, dtype)
+        self.fw = Weights.from_model(model, dtype, compact=True)
         self.buf = Buffers.allocate(self.fw, T_max)
         self.T_max = T_max
+
+    def load_model(self, model) -> None:
+        """New weights (of the same configuration) from ``model``, from the next call on."""
+        self.fw = Weights.from_model(model, self.fw.dtype, compact=True)
 
     def window(self, a, eps, x, state0, t0, w, pw=None) -> Window:
         """``pw``: the joint precisions weighting F's reconstruction term (None: the study's F)."""
@@ -670,6 +683,8 @@ def optimise_batch(windows: list, problems: list, iterations: int, lrs) -> np.nd
     each ``a`` updated in place; returns (B, 2) [F before, F after]."""
     if len(problems) != len(windows):
         raise ValueError(f"optimise_batch: {len(windows)} windows for {len(problems)} problems")
+    if len({w.fw.storage for w in windows}) > 1:  # e.g. an adapted model among shipped ones: one call each (the same results)
+        return np.array([w.optimise(*p[:6], iterations, lr, *p[6:]) for w, p, lr in zip(windows, problems, lrs)])
     wins = tuple(fw.window(*p) for fw, p in zip(windows, problems))
     F = np.zeros((len(wins), 2))
     _optimise_batch(tuple(fw.fw for fw in windows), tuple(fw.buf for fw in windows), wins, int(iterations),

@@ -170,7 +170,7 @@ def _weight_backward(fw, buf, win, gW1, gb1, gP1, gpb1, gW2, gb2, gP2, gpb2, gWo
     d10, d20 = win.d0
     D1 = L1.b.shape[0]; D2 = L2.b.shape[0]; Z1 = z1.shape[1]; Z2 = z2.shape[1]; O = Wo.shape[0]
     D1p = d1.shape[1]; D2p = d2.shape[1]
-    f = Wo.dtype; one = f.type(1.0); zero = f.type(0.0)
+    f = gy.dtype; one = f.type(1.0); zero = f.type(0.0)
     gd1 = np.zeros(D1p, f); gd2 = np.zeros(D2p, f)
     gh1 = np.zeros(D1, f); gh2 = np.zeros(D2, f)
     nd1 = np.zeros(D1p, f); nd2 = np.zeros(D2p, f)

@@ -299,7 +299,7 @@ class ErrorRegression:
                 p.copy_(torch.as_tensor(state[name], dtype=p.dtype))
         self.fw = Weights.from_model(self.model)
         if self.fast is not None:
-            self.fast.fw = Weights.from_model(self.model, self.fast.fw.dtype)
+            self.fast.load_model(self.model)
 
 
 class BatchedErrorRegression:
