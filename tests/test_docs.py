@@ -42,8 +42,10 @@ def test_a_missing_benchmark_file_is_one_line(tmp_path):
 
 def test_kernel_table_sets_before_beside_after(tmp_path):
     bench = tmp_path / "benchmarks"
-    (bench / docgen.BEFORE_KERNEL).mkdir(parents=True)
-    for d, fast, x in ((bench / docgen.BEFORE_KERNEL, {"fast_ms": 0.4}, 6.0), (bench, {"fast_ms": 0.2, "fast_float64_ms": 0.3}, 8.0)):
+    for sub in (docgen.BEFORE_KERNEL, docgen.AFTER_KERNEL):
+        (bench / sub).mkdir(parents=True)
+    for d, fast, x in ((bench / docgen.BEFORE_KERNEL, {"fast_ms": 0.4}, 6.0),
+                       (bench / docgen.AFTER_KERNEL, {"fast_ms": 0.2, "fast_float64_ms": 0.3}, 8.0)):
         (d / "pvrnn.json").write_text(json.dumps({"pvrnn": fast}))
         (d / "loop.json").write_text(json.dumps({"loop": {"x_real_time": x}}))
     rows = {line.split(" | ")[0].lstrip("| "): line for line in docgen.kernel_table(bench).splitlines()}

@@ -54,3 +54,53 @@ def test_the_profile_block_needs_the_roofline_fields(tmp_path):
     (tmp_path / "pvrnn.json").write_text(json.dumps({"pvrnn": {"fast_ms": 0.2, "fast_float64_ms": 0.4}}))
     with pytest.raises(UserError, match="pvrnn.json: no 'roofline'"):
         docgen.render("pvrnn-profile", tmp_path)
+
+
+def _kernel_json(before_ms, after_ms, before_x, after_x):
+    side = lambda ms, x: {"iteration_ms": ms, "gflops": {p: 1.0 for p in ms},  # noqa: E731
+                          "fraction_of_peak": {p: 3.624 / ms[p] / {"float64": 50.0, "float32": 100.0}[p] for p in ms},
+                          "episode_x_real_time": x}
+    b, a = side(before_ms, before_x), side(after_ms, after_x)
+    return {"kernel": {"before_revision": "abc1234", "rounds": 5, "episode_steps": 600,
+                       "cpu": {"model": "Test CPU", "simd_flags": "avx2 fma", "numba_target": "x86-64", "numba": "0"},
+                       "macs_per_iteration": 1_812_000, "peak_gflops": {"float64": 50.0, "float32": 100.0},
+                       "before": b, "after": a,
+                       "ratio": {"iteration_before_over_after": {p: before_ms[p] / after_ms[p] for p in after_ms},
+                                 "episode_after_over_before_float64": {p: after_x[p] / before_x["float64"]
+                                                                       for p in after_x}}}}
+
+
+def test_the_side_by_side_block_applies_the_targets(tmp_path):
+    (tmp_path / "kernel.json").write_text(json.dumps(_kernel_json(
+        {"float64": 0.40, "float32": 0.20}, {"float64": 0.30, "float32": 0.25},
+        {"float64": 5.0, "float32": 8.0}, {"float64": 10.0, "float32": 21.0})))
+    text = docgen.render("kernel-side-by-side", tmp_path)
+    rows = {line.split(" | ")[0].strip("| "): line for line in text.splitlines() if line.startswith("| ")}
+    # 3.624 MFLOP in 0.30 ms against 50 GFLOP/s is 24 %: met; in 0.25 ms against 100 GFLOP/s, 14 %: not met
+    assert "0.3 ms (24.2 %)" in rows["ER iteration, float64"] and rows["ER iteration, float64"].endswith("met |")
+    assert "not met" not in rows["ER iteration, float64"] and "not met" in rows["ER iteration, float32"]
+    assert "1.33x faster" in rows["ER iteration, float64"]
+    # the episode against the earlier float64 episode: 10 / 5 = 2x (not met), 21 / 5 = 4.2x (met)
+    assert "2.00x the float64 before" in rows["Task 1 episode, float64 (x real time)"]
+    assert "not met" in rows["Task 1 episode, float64 (x real time)"]
+    assert "4.20x" in rows["Task 1 episode, float32 (x real time)"]
+    assert "not met" not in rows["Task 1 episode, float32 (x real time)"]
+    assert "`abc1234`" in text and "Test CPU" in text
+
+
+def test_a_revision_that_git_does_not_know_is_one_line(tmp_path):
+    from torobo_sim.bench.kernel import export
+
+    with pytest.raises(UserError, match="cannot export revision no-such-revision"):
+        export("no-such-revision", tmp_path)
+
+
+def test_the_worker_refuses_a_tree_it_did_not_import(tmp_path):
+    import subprocess
+    import sys
+
+    from torobo_sim.bench.kernel import WORKER
+
+    r = subprocess.run([sys.executable, str(WORKER), str(tmp_path), "--out", str(tmp_path / "o.json")],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "not from" in r.stderr and not (tmp_path / "o.json").exists()

@@ -20,9 +20,12 @@ Blocks:
 - ``study-sizes``: each study's planned runs and network steps, from ``studies/*.toml``;
 - ``bench-SUITE``: a benchmark's figures, from ``docs/benchmarks/SUITE.json`` (the output of
   ``torobo-sim bench SUITE --json docs/benchmarks/SUITE.json``);
+- ``kernel-side-by-side``: the fast path of this tree against an earlier revision's, timed in
+  one run (``bench kernel``), from ``docs/benchmarks/kernel.json``, with the targets of
+  ``KERNEL_TARGETS``;
 - ``kernel-before-after``: the ER kernel's figures (``KERNEL_ROWS``) from ``docs/benchmarks/``
   beside those of the code before the float32 kernel, ``docs/benchmarks/before-kernel/``, both
-  from one run on one machine;
+  from one session on one machine (the after figures kept in ``docs/benchmarks/float32-kernel/``);
 - a study's block (its body starts with a ``<!-- study: {...} -->`` header,
   ``analysis.blocks``): written by ``torobo-sim study NAME`` from its logs, never rewritten
   here; ``--check`` lists it when its recorded task, model or policy hashes differ from the
@@ -43,6 +46,7 @@ from torobo_sim.errors import UserError
 
 BENCH_DIR = paths.ROOT / "docs" / "benchmarks"
 BEFORE_KERNEL = "before-kernel"  # under BENCH_DIR: the same suites run on the code before the float32 kernel
+AFTER_KERNEL = "float32-kernel"  # under BENCH_DIR: the suites' output right after it, in the same session
 # (figure, suite, key before, key after, target): before the change the fast path was float64 only, so
 # its batched and lockstep figures are float64; after, they are float32 (``fast_precision``). A
 # target is (">=" or "<=", value) on the after figure, or None.
@@ -64,6 +68,9 @@ KERNEL_ROWS = (
     ("4 episodes in lockstep, each (after: float32; x real time)", "loop", "lockstep4_x_real_time",
      "lockstep4_x_real_time", (">=", 8.0)),
 )
+# bench kernel's targets: the ER iteration's fraction of this core's probed peak, per precision,
+# and the recommended setting's Task 1 episode over the earlier revision's float64 one
+KERNEL_TARGETS = {"fraction_of_peak": 0.20, "episode_ratio": 4.0}
 BLOCK = re.compile(r"(<!-- generated: (?P<name>[\w-]+) -->\n)(?P<body>.*?)(<!-- end generated: (?P=name) -->)",
                    re.S)
 
@@ -195,10 +202,10 @@ def bench_table(suite: str, bench_dir: Path = BENCH_DIR) -> str:
 
 
 def kernel_table(bench_dir: Path = BENCH_DIR) -> str:
-    """``KERNEL_ROWS`` before (``bench_dir/BEFORE_KERNEL``) and after (``bench_dir``), and
+    """``KERNEL_ROWS`` before (``bench_dir/BEFORE_KERNEL``) and after (``bench_dir/AFTER_KERNEL``), and
     whether the after figure meets its target."""
     sides = [{suite: dict(_leaves(_bench(suite, d))) for suite in ("pvrnn", "loop")}
-             for d in (bench_dir / BEFORE_KERNEL, bench_dir)]
+             for d in (bench_dir / BEFORE_KERNEL, bench_dir / AFTER_KERNEL)]
     num = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)  # noqa: E731
     rows = []
     for label, suite, kb, ka, target in KERNEL_ROWS:
@@ -212,8 +219,36 @@ def kernel_table(bench_dir: Path = BENCH_DIR) -> str:
                                         else "not met")
         rows.append((label, "-" if vb is None else _num(vb), "-" if va is None else _num(va),
                      "-" if ratio is None else f"{ratio:.2f}", met))
-    return (f"From `docs/benchmarks/{{pvrnn,loop}}.json` (after) and `docs/benchmarks/{BEFORE_KERNEL}/` (before):\n\n"
+    return (f"From `docs/benchmarks/{AFTER_KERNEL}/` (after) and `docs/benchmarks/{BEFORE_KERNEL}/` (before):\n\n"
             + _table(("figure", "before", "after", "after / before", "target"), rows))
+
+
+def kernel_side_by_side(bench_dir: Path = BENCH_DIR) -> str:
+    """``bench kernel``'s figures (``bench_dir/kernel.json``): per precision the ER iteration
+    before and after, its fraction of the probed peak against ``KERNEL_TARGETS``, and the
+    Task 1 episode as a multiple of real time and of the earlier revision's float64 episode."""
+    k = _bench("kernel", bench_dir)
+    b, a, goal = k["before"], k["after"], KERNEL_TARGETS
+    cpu = k["cpu"]
+    head = (f"From [`docs/benchmarks/kernel.json`](benchmarks/kernel.json): revision `{k['before_revision']}` (before) and "
+            f"this tree (after), alternated in one run, {k['rounds']} rounds, medians; {_cell(cpu['model'])}, "
+            f"SIMD {_cell(cpu['simd_flags'] or '-')}, numba compiling for `{cpu['numba_target']}`; probed peak "
+            + ", ".join(f"{p} {_num(k['peak_gflops'][p])} GFLOP/s" for p in ("float64", "float32"))
+            + f"; the episode is {k['episode_steps']:,} Task 1 steps.\n\n")
+    met = lambda ok: "met" if ok else "not met"  # noqa: E731
+    rows = []
+    for p in ("float64", "float32"):
+        fb, fa = b["fraction_of_peak"][p], a["fraction_of_peak"][p]
+        rows.append((f"ER iteration, {p}", f"{_num(b['iteration_ms'][p])} ms ({100 * fb:.1f} %)",
+                     f"{_num(a['iteration_ms'][p])} ms ({100 * fa:.1f} %)",
+                     f"{k['ratio']['iteration_before_over_after'][p]:.2f}x faster",
+                     f">= {100 * goal['fraction_of_peak']:.0f} % of peak: {met(fa >= goal['fraction_of_peak'])}"))
+    for p in ("float64", "float32"):
+        r = k["ratio"]["episode_after_over_before_float64"][p]
+        rows.append((f"Task 1 episode, {p} (x real time)", _num(b["episode_x_real_time"][p]),
+                     _num(a["episode_x_real_time"][p]), f"{r:.2f}x the float64 before",
+                     f">= {goal['episode_ratio']:g}x: {met(r >= goal['episode_ratio'])}"))
+    return head + _table(("figure", "before", "after", "after against before", "target"), rows)
 
 
 def pvrnn_profile(bench_dir: Path = BENCH_DIR) -> str:
@@ -266,13 +301,14 @@ def render(name: str, bench_dir: Path = BENCH_DIR) -> str:
     """The body of block ``name``."""
     fixed = {"commands": commands_table, "command-usage": command_usage, "step-fields": step_fields_table, "states-fields": states_fields_table,
              "task-fields": task_fields_table, "kernel-before-after": lambda: kernel_table(bench_dir),
-             "study-sizes": study_sizes_table, "pvrnn-profile": lambda: pvrnn_profile(bench_dir)}
+             "study-sizes": study_sizes_table, "pvrnn-profile": lambda: pvrnn_profile(bench_dir),
+             "kernel-side-by-side": lambda: kernel_side_by_side(bench_dir)}
     if name in fixed:
         return fixed[name]()
     if name.startswith("bench-"):
         return bench_table(name[len("bench-"):], bench_dir)
     raise UserError(f"unknown generated block {name!r}: expected commands, command-usage, step-fields, states-fields, "
-                    "task-fields, kernel-before-after, study-sizes, pvrnn-profile or bench-SUITE")
+                    "task-fields, kernel-before-after, kernel-side-by-side, study-sizes, pvrnn-profile or bench-SUITE")
 
 
 def regenerate(text: str, where: str = "", bench_dir: Path = BENCH_DIR) -> str:

@@ -5,9 +5,9 @@ Every benchmark prints medians over repeats and ratios measured side by side in 
 
 import importlib
 
-HELP = 'benchmarks: sim, pvrnn, loop, analyze, live, sweep, interact'  # the one line `torobo-sim --help` shows
+HELP = 'benchmarks: sim, pvrnn, loop, analyze, live, sweep, interact, kernel'  # the one line `torobo-sim --help` shows
 
-SUITES = ("sim", "pvrnn", "loop", "analyze", "live", "sweep", "interact")
+SUITES = ("sim", "pvrnn", "loop", "analyze", "live", "sweep", "interact", "kernel")
 NEEDS_DISPLAY = ("interact",)  # "all" skips these without a display (run under xvfb-run for them)
 
 

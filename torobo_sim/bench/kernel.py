@@ -1,0 +1,107 @@
+"""``bench kernel``: the fast path of this tree against that of an earlier revision
+(``BEFORE``), side by side in one run, with this core's probed peak.
+
+Both trees are timed by ``kernel_worker.py`` in their own processes (``PYTHONPATH`` = the tree;
+the earlier one exported from git into a temporary folder), alternated: ``ROUNDS`` rounds of
+before, after, after the first round of each (numba's compile and cache) is dropped. Each
+worker times one ER iteration per precision and one Task 1 episode per precision
+(``kernel_worker``'s doc). The figures are the medians over the rounds, and
+``after / before`` ratios of those medians; the ER iteration's efficiency is its GFLOP/s
+(``roofline.er_iteration_macs``) over ``roofline.fma_peak`` in that precision, probed in this
+process once per round (the median).
+
+``BEFORE`` is the last revision before the vector matrix-vector product (``pvrnn/simd.py``) and
+the float32 storage of float32-valued weights (``fast.Weights.from_model``).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tarfile
+import tempfile
+from pathlib import Path
+
+BEFORE = "7a2a262"
+ROUNDS = 5            # measured rounds (2 with --quick), after one warm-up round
+EPISODE_STEPS = 600   # network steps of the timed episode (200 with --quick); 100 free steps, then Task 1's interaction
+WORKER = Path(__file__).with_name("kernel_worker.py")
+
+
+def export(rev: str, dest: Path) -> Path:
+    """The source tree of git revision ``rev`` (``git archive``) in ``dest``."""
+    from torobo_sim.errors import UserError
+    from torobo_sim.paths import ROOT
+
+    try:
+        tar = subprocess.run(["git", "-C", str(ROOT), "archive", rev], check=True, capture_output=True).stdout
+    except (OSError, subprocess.CalledProcessError) as e:
+        err = getattr(e, "stderr", b"") or b""
+        raise UserError(f"bench kernel: cannot export revision {rev} from {ROOT}: "
+                        f"{err.decode(errors='replace').strip() or e}") from None
+    with tarfile.open(fileobj=io.BytesIO(tar)) as t:
+        t.extractall(dest, filter="data")
+    return dest
+
+
+def _worker(tree: Path, out: Path, reps: int, steps: int) -> dict:
+    env = dict(os.environ, PYTHONPATH=str(tree), TOROBO_SIM_ROOT=str(tree))
+    subprocess.run([sys.executable, str(WORKER), str(tree), "--out", str(out), "--reps", str(reps),
+                    "--steps", str(steps)], check=True, env=env, cwd=tree)
+    return json.loads(out.read_text())
+
+
+def run(quick: bool = False, before: str = BEFORE) -> dict:
+    import numpy as np
+
+    from torobo_sim.bench import roofline
+    from torobo_sim.paths import ROOT
+    from torobo_sim.pvrnn.checkpoint import load_model
+    from torobo_sim.robot.model import NETWORK_DT
+
+    rounds, steps, reps = (2, 200, 3) if quick else (ROUNDS, EPISODE_STEPS, 7)
+    config = load_model(ROOT / "models" / "pfsm_seed0.pt")[0].config
+    macs = roofline.er_iteration_macs(config, 100)["total"]
+    figures = {"before": [], "after": []}
+    peaks = {"float64": [], "float32": []}
+    with tempfile.TemporaryDirectory() as tmp:
+        trees = {"before": export(before, Path(tmp) / "before"), "after": ROOT}
+        for k in range(rounds + 1):
+            for side, tree in trees.items():
+                res = _worker(tree, Path(tmp) / f"{side}.json", reps, steps)
+                if k:
+                    figures[side].append(res)
+            if k:
+                for prec in peaks:
+                    peaks[prec].append(roofline.fma_peak(getattr(np, prec))["peak_gflops"])
+            print(f"  round {k}/{rounds}" + (" (warm-up)" if not k else ""), flush=True)
+    med = statistics.median
+    out = {"before_revision": before, "rounds": rounds, "episode_steps": steps, "cpu": roofline.cpu(),
+           "macs_per_iteration": macs, "peak_gflops": {p: med(v) for p, v in peaks.items()}}
+    for side in ("before", "after"):
+        f = figures[side]
+        s = {"iteration_ms": {}, "fraction_of_peak": {}, "gflops": {}, "episode_x_real_time": {}}
+        for prec in peaks:
+            ms = med(r["iteration_ms"][prec] for r in f)
+            eff = roofline.efficiency(macs, ms / 1e3, out["peak_gflops"][prec])
+            s["iteration_ms"][prec] = ms
+            s["gflops"][prec] = eff["gflops"]
+            s["fraction_of_peak"][prec] = eff["fraction_of_peak"]
+            s["episode_x_real_time"][prec] = med(steps * NETWORK_DT / r["episode_steps_s"][prec] for r in f)
+        out[side] = s
+    b, a = out["before"], out["after"]
+    out["ratio"] = {
+        "iteration_before_over_after": {p: b["iteration_ms"][p] / a["iteration_ms"][p] for p in peaks},
+        "episode_after_over_before_float64": {p: a["episode_x_real_time"][p] / b["episode_x_real_time"]["float64"]
+                                              for p in peaks},
+    }
+    for side in ("before", "after"):
+        s = out[side]
+        print(f"  {side}: ER iteration " + ", ".join(
+            f"{p} {s['iteration_ms'][p]:.3f} ms ({100 * s['fraction_of_peak'][p]:.1f} % of peak)" for p in peaks)
+            + "; Task 1 episode " + ", ".join(f"{p} {s['episode_x_real_time'][p]:.2f}x real time" for p in peaks))
+    return out
