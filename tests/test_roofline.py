@@ -59,7 +59,8 @@ def test_the_profile_block_needs_the_roofline_fields(tmp_path):
 def _kernel_json(before_ms, after_ms, before_x, after_x):
     side = lambda ms, x: {"iteration_ms": ms, "gflops": {p: 1.0 for p in ms},  # noqa: E731
                           "fraction_of_peak": {p: 3.624 / ms[p] / {"float64": 50.0, "float32": 100.0}[p] for p in ms},
-                          "episode_x_real_time": x}
+                          "episode_x_real_time": x, "episode_ms_per_step": {p: 100.0 / x[p] for p in x},
+                          "episode_outside_er_ms_per_step": {p: 3.0 for p in x}}
     b, a = side(before_ms, before_x), side(after_ms, after_x)
     return {"kernel": {"before_revision": "abc1234", "rounds": 5, "episode_steps": 600,
                        "cpu": {"model": "Test CPU", "simd_flags": "avx2 fma", "numba_target": "x86-64", "numba": "0"},
@@ -86,6 +87,7 @@ def test_the_side_by_side_block_applies_the_targets(tmp_path):
     assert "4.20x" in rows["Task 1 episode, float32 (x real time)"]
     assert "not met" not in rows["Task 1 episode, float32 (x real time)"]
     assert "`abc1234`" in text and "Test CPU" in text
+    assert "at most 5 ms per network step" in text  # the earlier float64 step, 100 / 5 = 20 ms, over 4
 
 
 def test_a_revision_that_git_does_not_know_is_one_line(tmp_path):

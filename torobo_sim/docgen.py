@@ -248,7 +248,15 @@ def kernel_side_by_side(bench_dir: Path = BENCH_DIR) -> str:
         rows.append((f"Task 1 episode, {p} (x real time)", _num(b["episode_x_real_time"][p]),
                      _num(a["episode_x_real_time"][p]), f"{r:.2f}x the float64 before",
                      f">= {goal['episode_ratio']:g}x: {met(r >= goal['episode_ratio'])}"))
-    return head + _table(("figure", "before", "after", "after against before", "target"), rows)
+    for p in ("float64", "float32"):
+        rows.append((f"Task 1 episode, {p}: ms per step outside ER", _num(b["episode_outside_er_ms_per_step"][p]),
+                     _num(a["episode_outside_er_ms_per_step"][p]), "-", "-"))
+    need = b["episode_ms_per_step"]["float64"] / goal["episode_ratio"]
+    foot = (f"\nThe episode target asks for at most {_num(need)} ms per network step (the earlier float64 step, "
+            f"{_num(b['episode_ms_per_step']['float64'])} ms, over {goal['episode_ratio']:g}); outside ER this "
+            f"tree's steps take {_num(a['episode_outside_er_ms_per_step']['float64'])} ms (float64) and "
+            f"{_num(a['episode_outside_er_ms_per_step']['float32'])} ms (float32).\n")
+    return head + _table(("figure", "before", "after", "after against before", "target"), rows) + foot
 
 
 def pvrnn_profile(bench_dir: Path = BENCH_DIR) -> str:

@@ -4,11 +4,16 @@
 Both trees are timed by ``kernel_worker.py`` in their own processes (``PYTHONPATH`` = the tree;
 the earlier one exported from git into a temporary folder), alternated: ``ROUNDS`` rounds of
 before, after, after the first round of each (numba's compile and cache) is dropped. Each
-worker times one ER iteration per precision and one Task 1 episode per precision
-(``kernel_worker``'s doc). The figures are the medians over the rounds, and
+worker times one ER iteration per precision and one Task 1 episode per precision, and the
+episode's time outside the ER kernel (``kernel_worker``'s doc). The figures are the medians over the rounds, and
 ``after / before`` ratios of those medians; the ER iteration's efficiency is its GFLOP/s
 (``roofline.er_iteration_macs``) over ``roofline.fma_peak`` in that precision, probed in this
-process once per round (the median).
+process once per round (the median). ``rounds_raw`` keeps every round's figures.
+
+Give it a core of its own (``taskset -c 0 torobo-sim bench kernel``, other jobs on the other
+cores): measured on a core time-shared with another job, the other job's slices evict the L1
+cache that the after-kernel's weights are meant to stay in, and its lead over the before-kernel
+reversed.
 
 ``BEFORE`` is the last revision before the vector matrix-vector product (``pvrnn/simd.py``) and
 the float32 storage of float32-valued weights (``fast.Weights.from_model``).
@@ -84,7 +89,8 @@ def run(quick: bool = False, before: str = BEFORE) -> dict:
            "macs_per_iteration": macs, "peak_gflops": {p: med(v) for p, v in peaks.items()}}
     for side in ("before", "after"):
         f = figures[side]
-        s = {"iteration_ms": {}, "fraction_of_peak": {}, "gflops": {}, "episode_x_real_time": {}}
+        s = {"iteration_ms": {}, "fraction_of_peak": {}, "gflops": {}, "episode_x_real_time": {},
+             "episode_ms_per_step": {}, "episode_outside_er_ms_per_step": {}}
         for prec in peaks:
             ms = med(r["iteration_ms"][prec] for r in f)
             eff = roofline.efficiency(macs, ms / 1e3, out["peak_gflops"][prec])
@@ -92,7 +98,11 @@ def run(quick: bool = False, before: str = BEFORE) -> dict:
             s["gflops"][prec] = eff["gflops"]
             s["fraction_of_peak"][prec] = eff["fraction_of_peak"]
             s["episode_x_real_time"][prec] = med(steps * NETWORK_DT / r["episode_steps_s"][prec] for r in f)
+            s["episode_ms_per_step"][prec] = med(1e3 * r["episode_steps_s"][prec] / steps for r in f)
+            s["episode_outside_er_ms_per_step"][prec] = med(
+                1e3 * (r["episode_steps_s"][prec] - r["episode_er_s"][prec]) / steps for r in f)
         out[side] = s
+    out["rounds_raw"] = {side: [{k: v for k, v in r.items() if k != "tree"} for r in f] for side, f in figures.items()}
     b, a = out["before"], out["after"]
     out["ratio"] = {
         "iteration_before_over_after": {p: b["iteration_ms"][p] / a["iteration_ms"][p] for p in peaks},

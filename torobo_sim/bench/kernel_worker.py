@@ -6,7 +6,8 @@ an earlier revision. It uses only calls that revision also has (``FastWindow.opt
 - ``iteration_ms``: one ER iteration per precision (the median over ``--reps`` of 50
   iterations on the window of ``bench pvrnn``: model pfsm_seed0, 100 steps, seed 0);
 - ``episode_steps_s``: one Task 1 episode of ``--steps`` network steps (adaptive, seed 0), its
-  step loop's seconds, per precision.
+  step loop's seconds, per precision, and ``episode_er_s`` the part of them spent in the ER
+  kernel (``FastWindow.optimise``, timed around each call).
 """
 
 from __future__ import annotations
@@ -64,12 +65,25 @@ def main() -> int:
             if r:
                 times.append((time.perf_counter() - t) / n_it * 1e3)
         out["iteration_ms"][prec] = statistics.median(times)
+    er_s = [0.0]
+    optimise = FastWindow.optimise
+
+    def timed_optimise(self, *a, **k):
+        t = time.perf_counter()
+        try:
+            return optimise(self, *a, **k)
+        finally:
+            er_s[0] += time.perf_counter() - t
+    FastWindow.optimise = timed_optimise
+    out["episode_er_s"] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for prec in PRECISIONS:
+            er_s[0] = 0.0
             res = run_episode("task1", model_path, policy="adaptive", seed=0, steps=args.steps,
                               out_path=os.path.join(tmp, f"{prec}.mcap"), force=True,
                               overrides={"inference.precision": prec})
             out["episode_steps_s"][prec] = res.steps_s
+            out["episode_er_s"][prec] = er_s[0]
     Path(args.out).write_text(json.dumps(out))
     return 0
 
