@@ -5,9 +5,9 @@ an earlier revision. It uses only calls that revision also has (``FastWindow.opt
 
 - ``iteration_ms``: one ER iteration per precision (the median over ``--reps`` of 50
   iterations on the window of ``bench pvrnn``: model pfsm_seed0, 100 steps, seed 0);
-- ``episode_steps_s``: one Task 1 episode of ``--steps`` network steps (adaptive, seed 0), its
-  step loop's seconds, per precision, and ``episode_er_s`` the part of them spent in the ER
-  kernel (``FastWindow.optimise``, timed around each call).
+- ``episode_steps_s``: one episode of the default task (Task 1) of ``--steps`` network steps
+  (adaptive, seed 0), its step loop's seconds, per precision, and ``episode_er_s`` the part of
+  them spent in the ER kernel (``FastWindow.optimise``, timed around each call).
 """
 
 from __future__ import annotations
@@ -39,6 +39,7 @@ def main() -> int:
     if Path(torobo_sim.__file__).resolve().parents[1] != tree:
         print(f"kernel_worker: imported torobo_sim from {torobo_sim.__file__}, not from {tree}", file=sys.stderr)
         return 2
+    from torobo_sim.env.task import default_task
     from torobo_sim.motion.primitives import render_cycles, sample_pfsm
     from torobo_sim.pvrnn.checkpoint import load_model
     from torobo_sim.pvrnn.fast import FastWindow
@@ -79,7 +80,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for prec in PRECISIONS:
             er_s[0] = 0.0
-            res = run_episode("task1", model_path, policy="adaptive", seed=0, steps=args.steps,
+            res = run_episode(default_task(), model_path, policy="adaptive", seed=0, steps=args.steps,
                               out_path=os.path.join(tmp, f"{prec}.mcap"), force=True,
                               overrides={"inference.precision": prec})
             out["episode_steps_s"][prec] = res.steps_s
