@@ -55,7 +55,7 @@ TASK_FILES = {
 
 
 def _checkpoints(folder: Path) -> None:
-    ck = torch.load(MODEL, weights_only=False)
+    ck = torch.load(MODEL, weights_only=True)
     variants = {
         "int64.pt": {**ck, "state_dict": {k: v.to(torch.int64) for k, v in ck["state_dict"].items()}},
         "huge.pt": {**ck, "state_dict": {k: v * 1e30 for k, v in ck["state_dict"].items()}},

@@ -143,7 +143,7 @@ def test_unknown_task_is_one_line_error(tmp_path):
 def test_checkpoint_for_the_wrong_data(tmp_path):
     import torch
 
-    ckpt = torch.load(MODEL, weights_only=False)
+    ckpt = torch.load(MODEL, weights_only=True)
     ckpt["meta"]["data"] = "task3"
     wrong = tmp_path / "wrong.pt"
     torch.save(ckpt, wrong)
