@@ -154,3 +154,15 @@ def test_calibrate_writes_its_result_folder_and_the_task_file_only_when_asked(tm
     assert main(base + ["--out", str(tmp_path / "r4"), "--write-task"]) == 0
     assert sorted((tmp_path / "w").glob("*.mcap")) == logs and task.read_text() == before
     assert main(base + ["--out", str(tmp_path / "r4")]) == 2  # its result exists: refused before any run
+
+
+def test_a_calibration_log_is_reused_only_for_the_very_same_run(tmp_path):
+    out = tmp_path / "cal.mcap"
+    ov = {"human.max_force": 40.0}
+    cal.run_once("task1", MODEL, "adaptive", 100, 12, out, ov)
+    first = out.stat().st_mtime_ns
+    cal.run_once("task1", MODEL, "adaptive", 100, 12, out, ov)
+    assert out.stat().st_mtime_ns == first  # the same run: its finished log is reused
+    cal.run_once("task1", MODEL, "adaptive", 100, 12, out, {"human.max_force": 30.0})
+    assert out.stat().st_mtime_ns != first  # another run under that name: run again
+    assert read_run(out, states=False).run["overrides"] == {"human.max_force": 30.0}

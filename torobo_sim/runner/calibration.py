@@ -70,19 +70,26 @@ class Preliminary:
 
 
 def run_once(task, model, policy: str, seed: int, steps: int, out, overrides: dict) -> Path:
-    """One calibration run of ``steps`` steps into ``out`` (in this process), reused when a
-    complete log of that length is there; an incomplete one is run again."""
-    from torobo_sim.logs.reader import read_run
+    """One calibration run of ``steps`` steps into ``out`` (in this process), reused when the
+    finished log of this very run is there (its run key, ``logs.metadata.run_key``: the task
+    file's content, the model's, the policy, seed, steps, overrides and the package's and the
+    numerics' versions). Anything else at ``out``, an interrupted log or that of another run
+    (an edited task file, another version), is this calibration's own stale output: it is run
+    again."""
+    from torobo_sim.env.task import load_task
+    from torobo_sim.errors import OutputExists
     from torobo_sim.runner.closed_loop import run_episode
+    from torobo_sim.runner.sweep_spec import log_state, make_run
 
     out = Path(out)
     if int(seed) in EVAL_SEEDS:
         raise UserError(f"calibration seed {seed} is an evaluation seed ({', '.join(map(str, EVAL_SEEDS))})")
     if out.exists():
         try:
-            if len(read_run(out, states=False)) != steps:
-                raise UserError("incomplete")
-        except UserError:
+            state = log_state(make_run(load_task(task), model, policy, seed, steps, overrides, out))
+        except OutputExists:
+            state = "another run"
+        if state != "done":
             out.unlink()
     if not out.exists():
         run_episode(task, model, policy=policy, seed=seed, steps=steps, out_path=out, overrides=overrides,
