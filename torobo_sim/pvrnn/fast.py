@@ -21,9 +21,14 @@ Layout:
 - A window's adaptive variables are one array ``a`` (T, 2*Z1 + 2*Z2), columns
   [A_mu^1 | A_sigma^1 | A_mu^2 | A_sigma^2]; ``eps`` (T, Z1 + Z2) the fixed reparameterisation
   noise [eps^1 | eps^2]; the gradient has ``a``'s layout.
-- Matrix-vector products are written as axpy loops over the OUTPUT index (forward, with the
-  transposed weights) and over the INPUT index (backward, with the weights as they are), so the
-  innermost loop has no floating-point reduction and LLVM vectorises it without fastmath.
+- Matrix-vector products accumulate over the input rows, never reducing within a vector: one
+  step's product is ``_acc_vec_mat`` (``pvrnn/simd.py``: its outputs held in vector registers;
+  forward with the transposed weights, backward with the weights as they are), the products of
+  all steps at once ``_acc_mat_T`` (the innermost loop over the steps, which LLVM vectorises
+  without fastmath).
+- ``FastWindow`` stores a float32-valued model's weight matrices in float32 under float64
+  arithmetic (``Weights.from_model``'s ``compact``): every element is widened as it is read, so
+  the results are those of float64 storage, bit for bit.
 """
 
 from __future__ import annotations
