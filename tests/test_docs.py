@@ -56,6 +56,27 @@ def test_kernel_table_sets_before_beside_after(tmp_path):
     assert rows["training epoch, full BPTT (s)"].endswith("| - | - | - | <= 0.23: - |")
 
 
+def _card(name, data, bar_applies=True, passes=True):
+    return {"name": name, "data": data, "epochs": 10, "wall_time_s": 12.4,
+            "final_loss_terms": {"loss": 0.5, "recon": 0.25, "kl1": 0.125, "kl2": 0.0625},
+            "quality": {"period": 20, "primitive_counts": {"A": 1, "B": 2, "C": 3, "D": 4}, "fit_fraction": 0.9,
+                        "mean_tv": 0.1, "forbidden_fraction": 0.05, "passes": passes, "bar_applies": bar_applies}}
+
+
+def test_model_table_is_read_from_the_cards(tmp_path):
+    (tmp_path / "a_seed0.json").write_text(json.dumps(_card("a_seed0", "pfsm", passes=False)))
+    (tmp_path / "b_seed0.json").write_text(json.dumps(_card("b_seed0", "task3", bar_applies=False)))
+    pfsm = docgen.model_cards_table("pfsm", tmp_path).splitlines()
+    assert pfsm[-1] == "| a_seed0 | 10 | 12 | 0.5000 | 0.2500 | 0.125 | 0.062 | 20 | 1/2/3/4 | 0.90 | 0.100 | 0.050 | no |"
+    task3 = docgen.model_cards_table("task3", tmp_path).splitlines()
+    assert task3[-1] == "| b_seed0 | 10 | 12 | 0.5000 | 0.2500 | 0.125 | 0.062 | 20 | 1/2/3/4 |"  # no bar: no pass columns
+    with pytest.raises(docgen.UserError, match="no model card with data 'nope'"):
+        docgen.model_cards_table("nope", tmp_path)
+    (tmp_path / "c.json").write_text("{")
+    with pytest.raises(docgen.UserError, match=r"c\.json: not JSON"):
+        docgen.model_cards_table("pfsm", tmp_path)
+
+
 def test_every_benchmark_table_has_its_file():
     for path in docgen.doc_files():
         for m in docgen.BLOCK.finditer(path.read_text()):

@@ -18,6 +18,9 @@ Blocks:
 - ``pvrnn-profile``: the ER iteration's roofline (probed peak, achieved rate) and where its
   time goes, block by block, from ``docs/benchmarks/pvrnn.json``;
 - ``study-sizes``: each study's planned runs and network steps, from ``studies/*.toml``;
+- ``model-cards-DATA``: the shipped models trained on data ``DATA`` (``pfsm``, ``task3``), one
+  row each, from their cards ``models/*.json`` (written by ``torobo-sim train``): training
+  figures, final loss terms and the free-generation quality check;
 - ``bench-SUITE``: a benchmark's figures, from ``docs/benchmarks/SUITE.json`` (the output of
   ``torobo-sim bench SUITE --json docs/benchmarks/SUITE.json``);
 - ``kernel-side-by-side``: the fast path of this tree against an earlier revision's, timed in
@@ -305,6 +308,31 @@ def study_sizes_table() -> str:
     return _table(("study", "runs", "network steps", "runs in"), rows)
 
 
+def model_cards_table(data: str, models_dir: Path | None = None) -> str:
+    """One row per shipped model card (``models_dir/*.json``) whose ``data`` is ``data``: its
+    epochs and wall time, the last epoch's per-step loss terms, and the quality check of its
+    free generation (the pass/fail columns only where the card's bar applies)."""
+    models_dir = paths.ROOT / "models" if models_dir is None else models_dir
+    cards = [_read_json(f, "model card") for f in sorted(models_dir.glob("*.json"))]
+    cards = [c for c in cards if isinstance(c, dict) and c.get("data") == data]
+    if not cards:
+        raise UserError(f"{models_dir}: no model card with data {data!r}")
+    bar = any(c["quality"].get("bar_applies", True) for c in cards)
+    head = ["model", "epochs", "wall s", "F/step", "recon/step", "KL1", "KL2", "period", "counts A/B/C/D"]
+    if bar:
+        head += ["fit", "mean TV", "forbidden", "passes"]
+    rows = []
+    for c in cards:
+        q, f = c["quality"], c["final_loss_terms"]
+        row = [c["name"], f"{c['epochs']}", f"{c['wall_time_s']:.0f}", f"{f['loss']:.4f}", f"{f['recon']:.4f}",
+               f"{f['kl1']:.3f}", f"{f['kl2']:.3f}", f"{q['period']}", "/".join(str(q["primitive_counts"][k]) for k in "ABCD")]
+        if bar:
+            row += [f"{q['fit_fraction']:.2f}", f"{q['mean_tv']:.3f}", f"{q['forbidden_fraction']:.3f}",
+                    _num(bool(q["passes"]))]
+        rows.append(row)
+    return f"From the model cards `models/*.json` with data `{data}`:\n\n" + _table(head, rows)
+
+
 def render(name: str, bench_dir: Path = BENCH_DIR) -> str:
     """The body of block ``name``."""
     fixed = {"commands": commands_table, "command-usage": command_usage, "step-fields": step_fields_table, "states-fields": states_fields_table,
@@ -315,8 +343,11 @@ def render(name: str, bench_dir: Path = BENCH_DIR) -> str:
         return fixed[name]()
     if name.startswith("bench-"):
         return bench_table(name[len("bench-"):], bench_dir)
+    if name.startswith("model-cards-"):
+        return model_cards_table(name[len("model-cards-"):])
     raise UserError(f"unknown generated block {name!r}: expected commands, command-usage, step-fields, states-fields, "
-                    "task-fields, kernel-before-after, kernel-side-by-side, study-sizes, pvrnn-profile or bench-SUITE")
+                    "task-fields, kernel-before-after, kernel-side-by-side, study-sizes, pvrnn-profile, bench-SUITE "
+                    "or model-cards-DATA")
 
 
 def regenerate(text: str, where: str = "", bench_dir: Path = BENCH_DIR) -> str:
