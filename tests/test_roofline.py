@@ -88,6 +88,21 @@ def test_the_side_by_side_block_applies_the_targets(tmp_path):
     assert "not met" not in rows["Task 1 episode, float32 (x real time)"]
     assert "`abc1234`" in text and "Test CPU" in text
     assert "at most 5 ms per network step" in text  # the earlier float64 step, 100 / 5 = 20 ms, over 4
+    assert "Even at the probed peak" not in text  # a kernel.json without its episode's ER: no bound
+
+
+def test_the_side_by_side_block_bounds_the_episode_by_the_roofline(tmp_path):
+    data = _kernel_json({"float64": 0.40, "float32": 0.20}, {"float64": 0.30, "float32": 0.25},
+                        {"float64": 5.0, "float32": 8.0}, {"float64": 10.0, "float32": 21.0})
+    data["kernel"]["episode_er"] = {"task": "task1", "iterations_per_step": 25, "window": 100,
+                                    "macs_per_iteration": 1_000_000}
+    (tmp_path / "kernel.json").write_text(json.dumps(data))
+    text = docgen.render("kernel-side-by-side", tmp_path)
+    # before: 20 ms a step; outside ER 3 ms; ER at peak: 25 x 2 MFLOP at 50 GFLOP/s = 1 ms (float64),
+    # at 100 GFLOP/s 0.5 ms (float32): 20 / 4 = 5x and 20 / 3.5 = 5.71x; ER free: 20 / 3 = 6.67x
+    assert "at most 5.00x (float64) and 5.71x (float32) the float64 before" in text
+    assert "with ER taking no time at all, at most 6.67x (float64) and 6.67x (float32)" in text
+    assert "25 iterations on a 100-step window (1,000,000 multiply-adds each)" in text
 
 
 def test_a_revision_that_git_does_not_know_is_one_line(tmp_path):

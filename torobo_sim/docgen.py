@@ -258,8 +258,30 @@ def kernel_side_by_side(bench_dir: Path = BENCH_DIR) -> str:
     foot = (f"\nThe episode target asks for at most {_num(need)} ms per network step (the earlier float64 step, "
             f"{_num(b['episode_ms_per_step']['float64'])} ms, over {goal['episode_ratio']:g}); outside ER this "
             f"tree's steps take {_num(a['episode_outside_er_ms_per_step']['float64'])} ms (float64) and "
-            f"{_num(a['episode_outside_er_ms_per_step']['float32'])} ms (float32).\n")
-    return head + _table(("figure", "before", "after", "after against before", "target"), rows) + foot
+            f"{_num(a['episode_outside_er_ms_per_step']['float32'])} ms (float32).")
+    er = k.get("episode_er")
+    if er:  # the roofline's bound on the episode (kernel.json from before this field: no bound)
+        caps = {p: episode_bound(b["episode_ms_per_step"]["float64"], a["episode_outside_er_ms_per_step"][p],
+                                 er["iterations_per_step"], er["macs_per_iteration"], k["peak_gflops"][p])
+                for p in ("float64", "float32")}
+        foot += (f" Its ER step is {er['iterations_per_step']} iterations on a {er['window']}-step window "
+                 f"({er['macs_per_iteration']:,} multiply-adds each). Even at the probed peak, with this tree's "
+                 "time outside ER, the episode could run at most "
+                 + " and ".join(f"{caps[p]['at_peak']:.2f}x ({p})" for p in caps)
+                 + " the float64 before; with ER taking no time at all, at most "
+                 + " and ".join(f"{caps[p]['er_free']:.2f}x ({p})" for p in caps) + ".")
+    return head + _table(("figure", "before", "after", "after against before", "target"), rows) + foot + "\n"
+
+
+def episode_bound(before_ms: float, outside_ms: float, iterations: int, macs: int, peak_gflops: float) -> dict:
+    """The most an episode can be sped up over a step of ``before_ms`` while its step outside ER
+    takes ``outside_ms``: with ER at the probed peak (``iterations`` ER iterations of ``macs``
+    multiply-adds, 2 floating-point operations each, at ``peak_gflops``),
+
+        at_peak = t_before / (t_outside + iterations * 2 * macs / peak),   er_free = t_before / t_outside.
+    """
+    er_ms = iterations * 2 * macs / (peak_gflops * 1e9) * 1e3
+    return {"at_peak": before_ms / (outside_ms + er_ms), "er_free": before_ms / outside_ms}
 
 
 def pvrnn_profile(bench_dir: Path = BENCH_DIR) -> str:

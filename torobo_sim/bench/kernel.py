@@ -64,6 +64,7 @@ def run(quick: bool = False, before: str = BEFORE) -> dict:
     import numpy as np
 
     from torobo_sim.bench import roofline
+    from torobo_sim.env.task import default_task
     from torobo_sim.paths import ROOT
     from torobo_sim.pvrnn.checkpoint import load_model
     from torobo_sim.robot.model import NETWORK_DT
@@ -71,6 +72,9 @@ def run(quick: bool = False, before: str = BEFORE) -> dict:
     rounds, steps, reps = (2, 200, 3) if quick else (ROUNDS, EPISODE_STEPS, 7)
     config = load_model(ROOT / "models" / "pfsm_seed0.pt")[0].config
     macs = roofline.er_iteration_macs(config, 100)["total"]
+    task = default_task()  # the timed episode's task: its ER's iterations per step and window
+    inference = task.inference
+    episode_macs = roofline.er_iteration_macs(config, inference.window)["total"]
     figures = {"before": [], "after": []}
     peaks = {"float64": [], "float32": []}
     with tempfile.TemporaryDirectory() as tmp:
@@ -86,7 +90,9 @@ def run(quick: bool = False, before: str = BEFORE) -> dict:
             print(f"  round {k}/{rounds}" + (" (warm-up)" if not k else ""), flush=True)
     med = statistics.median
     out = {"before_revision": before, "rounds": rounds, "episode_steps": steps, "cpu": roofline.cpu(),
-           "macs_per_iteration": macs, "peak_gflops": {p: med(v) for p, v in peaks.items()}}
+           "macs_per_iteration": macs, "peak_gflops": {p: med(v) for p, v in peaks.items()},
+           "episode_er": {"task": task.name, "iterations_per_step": inference.iterations,
+                          "window": inference.window, "macs_per_iteration": episode_macs}}
     for side in ("before", "after"):
         f = figures[side]
         s = {"iteration_ms": {}, "fraction_of_peak": {}, "gflops": {}, "episode_x_real_time": {},
