@@ -152,7 +152,7 @@ def _outside(layer: str) -> set[str]:
 
 # Modules every layer may use; they import only each other (and numpy, tomllib, ...).
 BASE = {"base", "errors", "checks", "paths", "fileio", "policies", "regime", "params", "datasets", "numerics",
-        "progress"}
+        "progress", "kernel_cache"}
 # The chain motion -> robot -> human -> env: each layer imports only the ones before it.
 CHAIN = ("motion", "robot", "human", "env")
 # Which layers each layer may import (besides BASE): the flow line of docs/CONVENTIONS.md.

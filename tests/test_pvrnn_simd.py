@@ -38,9 +38,10 @@ def _simd(v, M, out, n_in, n_out):
 
 
 # (inputs used, outputs used, rows of M, columns of M): the kernels' padded shapes, a tail past
-# the last whole block of 32, fewer than four inputs, fewer outputs than one block, none at all
+# the last whole block of 32, fewer than four inputs, fewer outputs than one block, none at all,
+# wide blocks (8 vectors: 64 float32 outputs) followed by a block of 32 and a tail
 SHAPES = [(92, 64, 92, 64), (94, 32, 94, 32), (60, 96, 60, 96), (93, 40, 95, 45), (3, 37, 4, 37), (1, 5, 1, 8),
-          (0, 32, 2, 32), (7, 0, 7, 32)]
+          (0, 32, 2, 32), (7, 0, 7, 32), (20, 136, 20, 136)]
 
 
 @pytest.mark.parametrize("dtype, storage", [(np.float64, np.float64), (np.float32, np.float32), (np.float64, np.float32)])

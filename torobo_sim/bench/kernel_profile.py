@@ -16,6 +16,7 @@ from llvmlite import ir as llvm_ir
 from numba import types
 from numba.extending import intrinsic
 
+from torobo_sim import kernel_cache
 from torobo_sim.pvrnn import fast as K
 
 # the blocks, in the order an iteration runs them; "time-parallel" blocks loop over the window's
@@ -89,3 +90,6 @@ def profile(window: "K.FastWindow", a, eps, x, state0, iterations: int = 50, rep
     blocks = {name: float(x) for name, x in zip(BLOCKS, s)}
     seq = blocks["recurrence (forward)"] + blocks["recurrence (backward)"]
     return {"blocks": blocks, "recurrence": seq, "adam": blocks["Adam"], "time_parallel": 1.0 - seq - blocks["Adam"]}
+
+
+kernel_cache.guard(globals())  # numba caches on this file alone: recompile when a source it imports changed

@@ -35,6 +35,7 @@ from numba import njit
 from dm_control.rl import control
 from dm_env import specs
 
+from torobo_sim import kernel_cache
 from torobo_sim.errors import UserError
 from torobo_sim.human.plans import schedule_plan
 from torobo_sim.human.scripted import ScriptedHuman
@@ -360,3 +361,6 @@ class Simulation:
 
     def geometry(self) -> list[dict]:
         return rm.geom_table(self.physics.model.ptr)
+
+
+kernel_cache.guard(globals())  # numba caches on this file alone: recompile when a source it imports changed

@@ -28,6 +28,7 @@ import math
 import numpy as np
 from numba import njit
 
+from torobo_sim import kernel_cache
 from torobo_sim.params import POPULATION_FIELDS
 from torobo_sim.robot import model as rm
 
@@ -218,3 +219,6 @@ def operator_human(operator: Operator, injected=None):
         return hands if injected is None else injected(model, data, hands)
 
     return make
+
+
+kernel_cache.guard(globals())  # numba caches on this file alone: recompile when a source it imports changed

@@ -39,6 +39,7 @@ import mujoco
 import numpy as np
 from numba import njit
 
+from torobo_sim import kernel_cache
 from torobo_sim.params import HumanParams
 from torobo_sim.robot import model as rm
 
@@ -210,3 +211,6 @@ class ScriptedHuman:
                       self._xmat, self._cvel, self.site_ids, self.body_ids, self.prev_pos,
                       self.p_from, self.p_to, self.r_from, self.r_to, self.gains, self.integral,
                       self.delay_buf, self.delay_pos, self._xfrc, self.force, self.force_sum)
+
+
+kernel_cache.guard(globals())  # numba caches on this file alone: recompile when a source it imports changed

@@ -42,6 +42,7 @@ from llvmlite import ir as llvm_ir
 from numba import types
 from numba.extending import intrinsic, overload
 
+from torobo_sim import kernel_cache
 from torobo_sim.pvrnn.simd import acc_vec_mat as _acc_vec_mat  # out += v @ M, outputs in registers
 
 NJ = dict(cache=True, fastmath=False, nogil=True, boundscheck=False, error_model="numpy")
@@ -697,3 +698,6 @@ def optimise_batch(windows: list, problems: list, iterations: int, lrs) -> np.nd
     for p, win in zip(problems, wins):
         _hand_back(p[0], win)
     return F
+
+
+kernel_cache.guard(globals())  # numba caches on this file alone: recompile when a source it imports changed

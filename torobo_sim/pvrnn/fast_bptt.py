@@ -24,6 +24,7 @@ import numba as nb
 import numpy as np
 import torch
 
+from torobo_sim import kernel_cache
 from torobo_sim.pvrnn.fast import _tanh
 
 NJ = dict(cache=True, fastmath=False, nogil=True, boundscheck=False, error_model="numpy")
@@ -260,3 +261,6 @@ def window_weight_gradient(window, a, eps, x, state0, t0, w) -> tuple[float, dic
         "prior_sigma.1.weight": gP2[Z2:], "prior_sigma.1.bias": gpb2[Z2:], "w_out.weight": gWo, "w_out.bias": gbo,
     }
     return float(F), {k: np.ascontiguousarray(v) for k, v in out.items()}
+
+
+kernel_cache.guard(globals())  # numba caches on this file alone: recompile when a source it imports changed

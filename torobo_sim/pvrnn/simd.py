@@ -12,8 +12,12 @@ bits in float64 and float32): for each output i, four input rows per pass,
 
 then the remaining rows one at a time, out_i = out_i + M[j,i] v_j; separate multiplies and adds
 (no FMA contraction). The plain loop kept ``out`` in memory (LLVM cannot prove that it does not
-alias ``M``), so every pass loaded and stored it; here a block of ``BLOCK`` outputs is held in
-256-bit vector registers (4 float64 or 8 float32 lanes) from the first input row to the last.
+alias ``M``), so every pass loaded and stored it; here a block of outputs is held in 256-bit
+vector registers (4 float64 or 8 float32 lanes) from the first input row to the last: blocks of
+``WIDE_VECTORS`` vectors (32 float64 or 64 float32 outputs) while they fit the outputs, then
+blocks of ``BLOCK`` = 32, then one output at a time. How the outputs are split into blocks does
+not change any output's operations; wider blocks load each input row's value fewer times
+(timed by `bench kernel`, docs/fast_path.md).
 
 ``M`` may be stored in float32 while ``v`` and ``out`` are float64: each element is widened to
 float64 as it is loaded, which is exact, so the result is bit for bit that of the float64
@@ -29,7 +33,8 @@ from numba.core import cgutils
 from numba.extending import intrinsic
 
 VECTOR_BYTES = 32  # one AVX2 register; LLVM splits or joins it for other targets (same operations)
-BLOCK = 32         # outputs held in registers at once (= fast.PAD, so padded lengths need no tail)
+BLOCK = 32         # outputs held in registers at once at least (= fast.PAD, so padded lengths need no tail)
+WIDE_VECTORS = 8   # vectors held at once where the outputs allow: 32 float64 or 64 float32 outputs
 
 
 def _splat(builder, vty, x):
@@ -65,7 +70,6 @@ def acc_vec_mat(typingctx, v, M, out, n_in, n_out):
         ft, mt = context.get_data_type(ot.dtype), context.get_data_type(Mt.dtype)
         size, msize = context.get_abi_sizeof(ft), context.get_abi_sizeof(mt)
         lanes = VECTOR_BYTES // size
-        n_vec = BLOCK // lanes
         vec, mvec = ir.VectorType(ft, lanes), ir.VectorType(mt, lanes)
         c = lambda k: ir.Constant(n_in.type, k)  # noqa: E731
         at = lambda p, i: builder.gep(p, [i])  # noqa: E731
@@ -83,35 +87,46 @@ def acc_vec_mat(typingctx, v, M, out, n_in, n_out):
         def row(j, i0):
             return at(Mp, builder.add(builder.mul(j, row_stride), i0))
 
-        acc = [cgutils.alloca_once(builder, vec) for _ in range(n_vec)]  # promoted to registers
-        n_blocks = builder.sdiv(n_out, c(BLOCK))
+        def blocks(start, count, n_vec):
+            """``count`` blocks of ``n_vec`` vectors of outputs from output ``start``, each held in
+            registers over the whole input loop."""
+            width = n_vec * lanes
+            acc = [cgutils.alloca_once(builder, vec) for _ in range(n_vec)]  # promoted to registers
+            with cgutils.for_range(builder, count) as blk:
+                i0 = builder.add(start, builder.mul(blk.index, c(width)))
+                out_p = [builder.bitcast(at(op, builder.add(i0, c(k * lanes))), vec.as_pointer())
+                         for k in range(n_vec)]
+                for k in range(n_vec):
+                    builder.store(builder.load(out_p[k], align=size), acc[k])
+                with cgutils.for_range(builder, n_quads) as quad:
+                    js = [builder.add(builder.mul(quad.index, c(4)), c(q)) for q in range(4)]
+                    vj = [_splat(builder, vec, builder.load(at(vp, j))) for j in js]
+                    rows = [row(j, i0) for j in js]
+                    for k in range(n_vec):
+                        t = builder.fmul(m_vector(at(rows[0], c(k * lanes))), vj[0])
+                        for q in (1, 2, 3):
+                            t = builder.fadd(t, builder.fmul(m_vector(at(rows[q], c(k * lanes))), vj[q]))
+                        builder.store(builder.fadd(builder.load(acc[k]), t), acc[k])
+                with cgutils.for_range_slice(builder, builder.mul(n_quads, c(4)), n_in, c(1), inc=True) as (j, _):
+                    vj = _splat(builder, vec, builder.load(at(vp, j)))
+                    r = row(j, i0)
+                    for k in range(n_vec):
+                        prod = builder.fmul(m_vector(at(r, c(k * lanes))), vj)
+                        builder.store(builder.fadd(builder.load(acc[k]), prod), acc[k])
+                for k in range(n_vec):
+                    builder.store(builder.load(acc[k]), out_p[k], align=size)
+            return builder.add(start, builder.mul(count, c(width)))
+
         n_quads = builder.sdiv(n_in, c(4))
-        with cgutils.for_range(builder, n_blocks) as blk:
-            i0 = builder.mul(blk.index, c(BLOCK))
-            out_p = [builder.bitcast(at(op, builder.add(i0, c(k * lanes))), vec.as_pointer()) for k in range(n_vec)]
-            for k in range(n_vec):
-                builder.store(builder.load(out_p[k], align=size), acc[k])
-            with cgutils.for_range(builder, n_quads) as quad:
-                js = [builder.add(builder.mul(quad.index, c(4)), c(q)) for q in range(4)]
-                vj = [_splat(builder, vec, builder.load(at(vp, j))) for j in js]
-                rows = [row(j, i0) for j in js]
-                for k in range(n_vec):
-                    t = builder.fmul(m_vector(at(rows[0], c(k * lanes))), vj[0])
-                    for q in (1, 2, 3):
-                        t = builder.fadd(t, builder.fmul(m_vector(at(rows[q], c(k * lanes))), vj[q]))
-                    builder.store(builder.fadd(builder.load(acc[k]), t), acc[k])
-            with cgutils.for_range_slice(builder, builder.mul(n_quads, c(4)), n_in, c(1), inc=True) as (j, _):
-                vj = _splat(builder, vec, builder.load(at(vp, j)))
-                r = row(j, i0)
-                for k in range(n_vec):
-                    prod = builder.fmul(m_vector(at(r, c(k * lanes))), vj)
-                    builder.store(builder.fadd(builder.load(acc[k]), prod), acc[k])
-            for k in range(n_vec):
-                builder.store(builder.load(acc[k]), out_p[k], align=size)
+        # wide blocks of WIDE_VECTORS vectors, then blocks of BLOCK outputs for what is left
+        wide = WIDE_VECTORS * lanes
+        done = blocks(c(0), builder.sdiv(n_out, c(wide)), WIDE_VECTORS)
+        if wide != BLOCK:
+            done = blocks(done, builder.sdiv(builder.sub(n_out, done), c(BLOCK)), BLOCK // lanes)
 
         # outputs past the last whole block (none for padded lengths): the same operations, one at a time
         acc1 = cgutils.alloca_once(builder, ft)
-        with cgutils.for_range_slice(builder, builder.mul(n_blocks, c(BLOCK)), n_out, c(1), inc=True) as (i, _):
+        with cgutils.for_range_slice(builder, done, n_out, c(1), inc=True) as (i, _):
             builder.store(builder.load(at(op, i)), acc1)
             with cgutils.for_range(builder, n_quads) as quad:
                 t = None

@@ -33,6 +33,7 @@ import mujoco
 import numpy as np
 from numba import njit
 
+from torobo_sim import kernel_cache
 from torobo_sim.robot import model as rm
 from torobo_sim.robot.joints import ALL_JOINTS
 
@@ -188,3 +189,6 @@ def held_at_posture(model: mujoco.MjModel) -> tuple[mujoco.MjData, ImpedanceCont
     controller = ImpedanceController(model, data)
     controller.reset(q)
     return data, controller, q
+
+
+kernel_cache.guard(globals())  # numba caches on this file alone: recompile when a source it imports changed

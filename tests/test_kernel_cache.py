@@ -1,0 +1,84 @@
+"""numba's kernel cache follows every source a kernel was compiled from (torobo_sim/kernel_cache.py)."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from torobo_sim import kernel_cache
+from torobo_sim.paths import ROOT
+
+KERNEL = '''from numba import njit
+
+from kc_pkg import consts
+{guard_import}
+
+@njit(cache=True)
+def f():
+    return consts.C
+
+{guard}
+'''
+
+
+def _package(tmp_path: Path, guarded: bool) -> Path:
+    pkg = tmp_path / "kc_pkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "consts.py").write_text("C = 1\n")
+    (pkg / "kern.py").write_text(KERNEL.format(
+        guard_import="from torobo_sim import kernel_cache" if guarded else "",
+        guard='kernel_cache.guard(globals(), package="kc_pkg")' if guarded else ""))
+    return pkg
+
+
+def _call(tmp_path: Path) -> str:
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), str(ROOT)])}
+    env.pop("NUMBA_CACHE_DIR", None)
+    out = subprocess.run([sys.executable, "-c", "from kc_pkg import kern; print(kern.f())"], env=env,
+                         capture_output=True, text=True, check=True)
+    return out.stdout.strip()
+
+
+def _edit_constant(pkg: Path) -> None:
+    f = pkg / "consts.py"
+    f.write_text("C = 2\n")  # the same size: only the bytes and the time differ
+    os.utime(f, ns=(f.stat().st_atime_ns, f.stat().st_mtime_ns + 10**9))
+
+
+def test_numba_alone_keeps_a_stale_kernel(tmp_path):
+    """The limitation the guard exists for: an edit to an imported module leaves the old code."""
+    pkg = _package(tmp_path, guarded=False)
+    assert _call(tmp_path) == "1"
+    _edit_constant(pkg)
+    assert _call(tmp_path) == "1"  # numba's cache answered for the old constant
+
+
+def test_the_guard_recompiles_after_an_imported_module_changed(tmp_path, monkeypatch):
+    pkg = _package(tmp_path, guarded=True)
+    assert _call(tmp_path) == "1"
+    assert _call(tmp_path) == "1"  # cached, same sources
+    _edit_constant(pkg)
+    assert _call(tmp_path) == "2"
+    monkeypatch.syspath_prepend(str(tmp_path))  # so that this process finds kc_pkg's modules too
+    stamps = list((pkg / "__pycache__").glob("kern" + kernel_cache.STAMP_SUFFIX))
+    assert len(stamps) == 1 and stamps[0].read_text() == kernel_cache.sources_digest(str(pkg / "kern.py"), "kc_pkg")
+
+
+def test_the_sources_are_followed_through_imports():
+    names = lambda f: {p.relative_to(ROOT / "torobo_sim").as_posix() for p in kernel_cache.project_sources(f)}  # noqa: E731
+    fast = names(str(ROOT / "torobo_sim" / "pvrnn" / "fast.py"))
+    assert {"pvrnn/fast.py", "pvrnn/simd.py"} <= fast and "robot/model.py" not in fast
+    bptt = names(str(ROOT / "torobo_sim" / "pvrnn" / "fast_bptt.py"))
+    assert {"pvrnn/fast.py", "pvrnn/simd.py"} <= bptt  # through fast.py
+    sim = names(str(ROOT / "torobo_sim" / "env" / "sim.py"))
+    assert {"robot/controller.py", "robot/model.py", "human/scripted.py"} <= sim
+
+
+def test_every_module_with_cached_kernels_is_guarded():
+    for f in sorted((ROOT / "torobo_sim").rglob("*.py")):
+        text = f.read_text()
+        cached = "= dict(cache=True" in text or any(
+            line.lstrip().startswith("@") and "cache=True" in line for line in text.splitlines())
+        if cached:
+            assert "\nkernel_cache.guard(globals())" in text, f
