@@ -75,6 +75,21 @@ def test_the_sources_are_followed_through_imports():
     assert {"robot/controller.py", "robot/model.py", "human/scripted.py"} <= sim
 
 
+def test_relative_and_function_local_imports_are_followed_without_importing(tmp_path, monkeypatch):
+    pkg = tmp_path / "kc_rel"
+    (pkg / "sub").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "sub" / "__init__.py").write_text("raise RuntimeError('imported')\n")
+    (pkg / "sub" / "a.py").write_text("from . import b\nfrom ..c import X\n")
+    (pkg / "sub" / "b.py").write_text("def f():\n    import kc_rel.d\n")
+    (pkg / "c.py").write_text("X = 1\n")
+    (pkg / "d.py").write_text("raise RuntimeError('imported')\n")
+    (pkg / "unused.py").write_text("")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    got = {p.relative_to(pkg).as_posix() for p in kernel_cache.project_sources(str(pkg / "sub" / "a.py"), "kc_rel")}
+    assert got == {"__init__.py", "sub/__init__.py", "sub/a.py", "sub/b.py", "c.py", "d.py"}
+
+
 def test_every_module_with_cached_kernels_is_guarded():
     for f in sorted((ROOT / "torobo_sim").rglob("*.py")):
         text = f.read_text()

@@ -32,40 +32,56 @@ STAMP_SUFFIX = ".torobo-sources"  # beside numba's index files: the digest the c
 PACKAGE = "torobo_sim"
 
 
-def _origin(name: str) -> Path | None:
-    """The source file of module ``name``, or None if ``name`` is not a module."""
-    try:
-        spec = importlib.util.find_spec(name)
-    except (ImportError, ValueError):
-        return None
-    return Path(spec.origin) if spec is not None and spec.origin and spec.origin.endswith(".py") else None
+def _module_file(root: Path, name: str) -> Path | None:
+    """The source file of module ``name`` (dotted, its first part the package at ``root``), or
+    None if it is not a module there (a name imported from a module, say). Found by path,
+    without importing anything."""
+    base = root.joinpath(*name.split(".")[1:])
+    for f in (base.with_suffix(".py") if base != root else None, base / "__init__.py"):
+        if f is not None and f.is_file():
+            return f
+    return None
 
 
-def _imported(path: Path, package: str) -> set[str]:
-    """The modules of ``package`` that the source ``path`` imports anywhere (``import
-    torobo_sim.x``, ``from torobo_sim.x import y``, where y may itself be a module)."""
+def _imported(path: Path, root: Path, package: str) -> set[str]:
+    """The modules of ``package`` (at ``root``) that the source ``path`` imports anywhere, in a
+    function too: ``import package.x``, ``from package.x import y`` (y may itself be a module)
+    and relative imports."""
+    own = [package, *path.relative_to(root).with_suffix("").parts]  # path's own dotted name
+    if own[-1] == "__init__":
+        own.pop()
     names = set()
     for node in ast.walk(ast.parse(path.read_bytes())):
         if isinstance(node, ast.Import):
             names |= {a.name for a in node.names if a.name.split(".")[0] == package}
-        elif isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == package and not node.level:
-            names.add(node.module)
-            names |= {f"{node.module}.{a.name}" for a in node.names if _origin(f"{node.module}.{a.name}")}
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:  # relative: from the package path's module lies in, ``level - 1`` up
+                pkg = own[:len(own) - node.level + (path.name == "__init__.py")]
+                module = ".".join(pkg + ([node.module] if node.module else []))
+            else:
+                module = node.module or ""
+            if module.split(".")[0] != package:
+                continue
+            names.add(module)
+            names |= {f"{module}.{a.name}" for a in node.names if _module_file(root, f"{module}.{a.name}")}
     return names
 
 
 def project_sources(module_file: str, package: str = PACKAGE) -> list[Path]:
     """``module_file`` and the files of the modules of ``package`` it imports, directly or
-    through others (packages' ``__init__`` included), sorted."""
-    seen, todo = {Path(module_file).resolve()}, [Path(module_file)]
+    through others (packages' ``__init__`` included), sorted. ``package`` is found by its
+    import spec; nothing else is imported."""
+    root = Path(importlib.util.find_spec(package).origin).parent.resolve()
+    first = Path(module_file).resolve()
+    seen, todo = {first}, [first]
     while todo:
-        for name in _imported(todo.pop(), package):
+        for name in _imported(todo.pop(), root, package):
             parts = name.split(".")
             for k in range(1, len(parts) + 1):  # a.b.c imports a and a.b too
-                f = _origin(".".join(parts[:k]))
+                f = _module_file(root, ".".join(parts[:k]))
                 if f is not None and f.resolve() not in seen:
                     seen.add(f.resolve())
-                    todo.append(f)
+                    todo.append(f.resolve())
     return sorted(seen)
 
 
