@@ -18,7 +18,7 @@ Blocks:
 - ``pvrnn-profile``: the ER iteration's roofline (probed peak, achieved rate) and where its
   time goes, block by block, from ``docs/benchmarks/pvrnn.json``;
 - ``study-sizes``: each study's planned runs and network steps, from ``studies/*.toml``;
-- ``model-cards-DATA``: the shipped models trained on data ``DATA`` (``pfsm``, ``task3``), one
+- ``model-cards-DATA``: the shipped models trained on data ``DATA`` (a card's ``data``), one
   row each, from their cards ``models/*.json`` (written by ``torobo-sim train``): training
   figures, final loss terms and the free-generation quality check;
 - ``bench-SUITE``: a benchmark's figures, from ``docs/benchmarks/SUITE.json`` (the output of
