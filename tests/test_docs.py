@@ -72,6 +72,9 @@ def test_model_table_is_read_from_the_cards(tmp_path):
     assert task3[-1] == "| b_seed0 | 10 | 12 | 0.5000 | 0.2500 | 0.125 | 0.062 | 20 | 1/2/3/4 |"  # no bar: no pass columns
     with pytest.raises(docgen.UserError, match="no model card with data 'nope'"):
         docgen.model_cards_table("nope", tmp_path)
+    (tmp_path / "b_seed1.json").write_text(json.dumps({**_card("b_seed1", "task3"), "final_loss_terms": {}}))
+    with pytest.raises(docgen.UserError, match=r"b_seed1\.json: a model card without field 'loss'"):
+        docgen.model_cards_table("task3", tmp_path)
     (tmp_path / "c.json").write_text("{")
     with pytest.raises(docgen.UserError, match=r"c\.json: not JSON"):
         docgen.model_cards_table("pfsm", tmp_path)

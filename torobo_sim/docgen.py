@@ -335,23 +335,29 @@ def model_cards_table(data: str, models_dir: Path | None = None) -> str:
     epochs and wall time, the last epoch's per-step loss terms, and the quality check of its
     free generation (the pass/fail columns only where the card's bar applies)."""
     models_dir = paths.ROOT / "models" if models_dir is None else models_dir
-    cards = [_read_json(f, "model card") for f in sorted(models_dir.glob("*.json"))]
-    cards = [c for c in cards if isinstance(c, dict) and c.get("data") == data]
+    cards = [(f, _read_json(f, "model card")) for f in sorted(models_dir.glob("*.json"))]
+    cards = [(f, c) for f, c in cards if isinstance(c, dict) and c.get("data") == data]
     if not cards:
         raise UserError(f"{models_dir}: no model card with data {data!r}")
-    bar = any(c["quality"].get("bar_applies", True) for c in cards)
     head = ["model", "epochs", "wall s", "F/step", "recon/step", "KL1", "KL2", "period", "counts A/B/C/D"]
-    if bar:
+    rows, bars = [], []
+    for path, c in cards:
+        try:
+            q, f = c["quality"], c["final_loss_terms"]
+            bars.append(bool(q.get("bar_applies", True)))
+            rows.append([c["name"], f"{c['epochs']}", f"{c['wall_time_s']:.0f}", f"{f['loss']:.4f}", f"{f['recon']:.4f}",
+                         f"{f['kl1']:.3f}", f"{f['kl2']:.3f}", f"{q['period']}",
+                         "/".join(str(q["primitive_counts"][k]) for k in "ABCD"),
+                         f"{q['fit_fraction']:.2f}", f"{q['mean_tv']:.3f}", f"{q['forbidden_fraction']:.3f}",
+                         _num(bool(q["passes"]))])
+        except KeyError as e:
+            raise UserError(f"{path}: a model card without field {e.args[0]!r}") from None
+        except (TypeError, ValueError, AttributeError) as e:
+            raise UserError(f"{path}: not a model card ({e})") from None
+    if any(bars):  # the pass/fail columns only where a card's bar applies
         head += ["fit", "mean TV", "forbidden", "passes"]
-    rows = []
-    for c in cards:
-        q, f = c["quality"], c["final_loss_terms"]
-        row = [c["name"], f"{c['epochs']}", f"{c['wall_time_s']:.0f}", f"{f['loss']:.4f}", f"{f['recon']:.4f}",
-               f"{f['kl1']:.3f}", f"{f['kl2']:.3f}", f"{q['period']}", "/".join(str(q["primitive_counts"][k]) for k in "ABCD")]
-        if bar:
-            row += [f"{q['fit_fraction']:.2f}", f"{q['mean_tv']:.3f}", f"{q['forbidden_fraction']:.3f}",
-                    _num(bool(q["passes"]))]
-        rows.append(row)
+    else:
+        rows = [r[:len(head)] for r in rows]
     return f"From the model cards `models/*.json` with data `{data}`:\n\n" + _table(head, rows)
 
 
