@@ -103,6 +103,10 @@ def test_the_side_by_side_block_bounds_the_episode_by_the_roofline(tmp_path):
     assert "at most 5.00x (float64) and 5.71x (float32) the float64 before" in text
     assert "with ER taking no time at all, at most 6.67x (float64) and 6.67x (float32)" in text
     assert "25 iterations on a 100-step window (1,000,000 multiply-adds each)" in text
+    assert "The 4x target lies within the at-peak bound." in text  # 4 < 5.71
+    data["kernel"]["peak_gflops"] = {"float64": 5.0, "float32": 10.0}  # ER at peak: 10 and 5 ms: 1.54x, 2.5x
+    (tmp_path / "kernel.json").write_text(json.dumps(data))
+    assert "above the at-peak bound in both precisions" in docgen.render("kernel-side-by-side", tmp_path)
 
 
 def test_a_revision_that_git_does_not_know_is_one_line(tmp_path):

@@ -270,6 +270,10 @@ def kernel_side_by_side(bench_dir: Path = BENCH_DIR) -> str:
                  + " and ".join(f"{caps[p]['at_peak']:.2f}x ({p})" for p in caps)
                  + " the float64 before; with ER taking no time at all, at most "
                  + " and ".join(f"{caps[p]['er_free']:.2f}x ({p})" for p in caps) + ".")
+        best = max(c["at_peak"] for c in caps.values())
+        foot += (f" The {goal['episode_ratio']:g}x target lies "
+                 + ("above the at-peak bound in both precisions: no ER kernel alone can reach it."
+                    if goal["episode_ratio"] > best else "within the at-peak bound."))
     return head + _table(("figure", "before", "after", "after against before", "target"), rows) + foot + "\n"
 
 
