@@ -20,6 +20,7 @@ at once both empty the cache and both record the same digest.
 from __future__ import annotations
 
 import ast
+import functools
 import hashlib
 import importlib.util
 import os
@@ -43,15 +44,27 @@ def _module_file(root: Path, name: str) -> Path | None:
     return None
 
 
-def _imported(path: Path, root: Path, package: str) -> set[str]:
+def _statements(nodes):
+    """Every statement of ``nodes`` and, depth first, of the blocks nested in them (an import is
+    always a statement, so expressions need no visit)."""
+    for node in nodes:
+        yield node
+        for block in ("body", "orelse", "finalbody", "handlers", "cases"):
+            inner = getattr(node, block, None)
+            if isinstance(inner, list):
+                yield from _statements(inner)
+
+
+@functools.lru_cache(maxsize=None)
+def _imported(path: Path, root: Path, package: str) -> frozenset[str]:
     """The modules of ``package`` (at ``root``) that the source ``path`` imports anywhere, in a
     function too: ``import package.x``, ``from package.x import y`` (y may itself be a module)
-    and relative imports."""
+    and relative imports. Parsed once per process: the guards of several modules share files."""
     own = [package, *path.relative_to(root).with_suffix("").parts]  # path's own dotted name
     if own[-1] == "__init__":
         own.pop()
     names = set()
-    for node in ast.walk(ast.parse(path.read_bytes())):
+    for node in _statements(ast.parse(path.read_bytes()).body):
         if isinstance(node, ast.Import):
             names |= {a.name for a in node.names if a.name.split(".")[0] == package}
         elif isinstance(node, ast.ImportFrom):
@@ -64,7 +77,7 @@ def _imported(path: Path, root: Path, package: str) -> set[str]:
                 continue
             names.add(module)
             names |= {f"{module}.{a.name}" for a in node.names if _module_file(root, f"{module}.{a.name}")}
-    return names
+    return frozenset(names)
 
 
 def project_sources(module_file: str, package: str = PACKAGE) -> list[Path]:
