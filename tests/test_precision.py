@@ -323,7 +323,7 @@ def test_the_fault_grids_table_on_tiny_synthetic_results():
         "noise_005__study": _result({m: (0.9, 0.9, 10.0 + k) for k, m in enumerate(models)}),
         "noise_005__precision": _result({m: (0.40, 0.7, 10.5 + k + 0.1 * (k % 2)) for k, m in enumerate(models)}),
     }
-    labels = {c: {"label": ("left elbow stuck" if c.startswith("stuck") else c.split("__")[0]) + ", rule"}
+    labels = {c: {"label": ("left elbow stuck (from 0, all steps)" if c.startswith("stuck") else c.split("__")[0]) + ", rule"}
               for c in results}
     study = SimpleNamespace(name="precision_faults", path=Path("studies/precision_faults.toml"),
                             table={"conditions": labels})
@@ -331,7 +331,7 @@ def test_the_fault_grids_table_on_tiny_synthetic_results():
     assert grid[("task1", "stuck_0", "precision")]["m2"] == pytest.approx({"free": 0.14, "interaction": 0.6, "torque": 13.0})
     md = TABLES["precision_faults"](results, study)
     rows = {tuple(c.strip() for c in line.split("|")[1:3]): line for line in md.splitlines() if line.startswith("| ")}
-    stuck = rows[("left elbow stuck", "precision")]
+    stuck = rows[("left elbow stuck (from 0, all steps)", "precision")]   # a comma of its own kept
     assert "13.5 [" in stuck                                         # free share 12-15 %: mean 13.5
     assert "+2.0 [+2.0, +2.0] yes" in stuck                          # 2 pp above ideal in every model: within 5
     assert "-1.00 [-1.00, -1.00] not higher" in stuck                # 1 N·m below the study's rule in every model
