@@ -80,6 +80,28 @@ def test_model_table_is_read_from_the_cards(tmp_path):
         docgen.model_cards_table("pfsm", tmp_path)
 
 
+def test_weights_norm_is_read_from_the_checkpoints(tmp_path):
+    import torch
+
+    from torobo_sim.pvrnn.checkpoint import save_checkpoint
+    from torobo_sim.pvrnn.model import PVRNN
+
+    model = PVRNN()
+    with torch.no_grad():
+        for p in model.parameters():
+            p.fill_(0.0)
+        next(model.parameters()).view(-1)[:2] = torch.tensor([3.0, 4.0])   # ||theta_0|| = 5
+    save_checkpoint(tmp_path / "a_seed0.pt", model, {"seed": 0})
+    (tmp_path / "a_seed0.json").write_text(json.dumps(_card("a_seed0", "pfsm")))
+    n = sum(v.numel() for v in model.state_dict().values())
+    assert docgen.weights_norm_table("pfsm", tmp_path).splitlines()[-1] == f"| a_seed0 | {n} | 5.0 |"
+    with pytest.raises(docgen.UserError, match="no model card with data 'task3'"):
+        docgen.weights_norm_table("task3", tmp_path)
+    (tmp_path / "b_seed0.json").write_text(json.dumps(_card("b_seed0", "pfsm")))   # a card without its checkpoint
+    with pytest.raises(docgen.UserError, match=r"b_seed0\.pt: checkpoint not found"):
+        docgen.weights_norm_table("pfsm", tmp_path)
+
+
 def test_calibration_tables_are_read_from_the_records(tmp_path):
     human = {"accepted": True, "human": {"integral_gain": 200.0},
              "tried": [{"integral_gain": 0.0, "share_mean": 0.4, "share_per_run": [0.41, 0.39], "max_force_per_run": [99.6, 80.0]},

@@ -31,6 +31,8 @@ Blocks:
 - ``model-cards-DATA``: the shipped models trained on data ``DATA`` (a card's ``data``), one
   row each, from their cards ``models/*.json`` (written by ``torobo-sim train``): training
   figures, final loss terms and the free-generation quality check;
+- ``weights-norm-DATA``: the norm of the trained weights ||theta_0|| of those models, from
+  their checkpoints ``models/*.pt`` (the scale online adaptation's step bound is set against);
 - ``bench-SUITE``: a benchmark's figures, from ``docs/benchmarks/SUITE.json`` (the output of
   ``torobo-sim bench SUITE --json docs/benchmarks/SUITE.json``);
 - ``kernel-side-by-side``: the fast path of this tree against an earlier revision's, timed in
@@ -45,7 +47,8 @@ Blocks:
   current files, or its numerics version from the code's (``stale_study_blocks``).
 
 Imports neither torch nor mujoco (the CLI table is read from the command modules' source),
-except that the ``task-fields`` block imports the modules that hold the tables.
+except that the ``task-fields`` block imports the modules that hold the tables and a
+``weights-norm-DATA`` block imports torch to read the checkpoints.
 """
 
 from __future__ import annotations
@@ -379,6 +382,28 @@ def model_cards_table(data: str, models_dir: Path | None = None) -> str:
     return f"From the model cards `models/*.json` with data `{data}`:\n\n" + _table(head, rows)
 
 
+def weights_norm_table(data: str, models_dir: Path | None = None) -> str:
+    """||theta_0||, the norm of every trained weight (``pvrnn.adapt.flatten``: the vector online
+    adaptation moves), of each shipped model whose card's ``data`` is ``data``, read from its
+    checkpoint (``pvrnn.checkpoint.load_model``)."""
+    import numpy as np
+
+    from torobo_sim.pvrnn.adapt import flatten
+    from torobo_sim.pvrnn.checkpoint import load_model
+
+    models_dir = paths.ROOT / "models" if models_dir is None else models_dir
+    cards = [(f, _read_json(f, "model card")) for f in sorted(models_dir.glob("*.json"))]
+    names = [f.with_suffix(".pt") for f, c in cards if isinstance(c, dict) and c.get("data") == data]
+    if not names:
+        raise UserError(f"{models_dir}: no model card with data {data!r}")
+    rows = []
+    for pt in names:
+        theta, _ = flatten(load_model(pt)[0].state_dict())
+        rows.append([pt.stem, f"{theta.size}", f"{float(np.linalg.norm(theta)):.1f}"])
+    return (f"From the checkpoints `models/*.pt` whose card has data `{data}`:\n\n"
+            + _table(["model", "weights", "norm of theta_0"], rows))
+
+
 def _g(v) -> str:
     """A calibration figure as recorded (shortest form: 107.0 -> 107, 86.5 -> 86.5)."""
     return f"{v:g}"
@@ -582,10 +607,12 @@ def render(name: str, bench_dir: Path = BENCH_DIR) -> str:
         return bench_table(name[len("bench-"):], bench_dir)
     if name.startswith("model-cards-"):
         return model_cards_table(name[len("model-cards-"):])
+    if name.startswith("weights-norm-"):
+        return weights_norm_table(name[len("weights-norm-"):])
     raise UserError(f"unknown generated block {name!r}: expected commands, command-usage, step-fields, states-fields, "
                     "task-fields, kernel-before-after, kernel-side-by-side, study-sizes, pvrnn-profile, calibration-human, "
-                    "calibration-regulation, baseline-planted, robot-characterization, er-characterization, bench-SUITE "
-                    "or model-cards-DATA")
+                    "calibration-regulation, baseline-planted, robot-characterization, er-characterization, bench-SUITE, "
+                    "model-cards-DATA or weights-norm-DATA")
 
 
 def regenerate(text: str, where: str = "", bench_dir: Path = BENCH_DIR) -> str:
