@@ -97,3 +97,59 @@ def test_every_module_with_cached_kernels_is_guarded():
             line.lstrip().startswith("@") and "cache=True" in line for line in text.splitlines())
         if cached:
             assert "\nkernel_cache.guard(globals())" in text, f
+
+
+# ------------------------------------------------ a cache another user could write is not read
+
+
+def _stat_as(real_stat, name: str, **fields):
+    """``os.stat`` with ``fields`` of the stat result replaced for the file called ``name``."""
+    def fake(path, *a, **k):
+        st = real_stat(path, *a, **k)
+        if os.path.basename(os.fspath(path)) != name:
+            return st
+        values = list(st[:10])
+        for key, v in fields.items():
+            values[("st_mode", "st_ino", "st_dev", "st_nlink", "st_uid", "st_gid").index(key)] = v
+        return os.stat_result(values)
+    return fake
+
+
+def test_distrust_names_a_cache_file_another_user_could_have_placed(tmp_path, monkeypatch):
+    uid = os.getuid()
+    folder = tmp_path / "__pycache__"
+    assert kernel_cache.distrust(folder) is None  # not made yet: numba makes it, as this user
+    folder.mkdir(mode=0o755)
+    folder.chmod(0o755)
+    (folder / "fast.f-1.py311.nbi").write_bytes(b"")
+    (folder / "fast.f-1.py311.nbi").chmod(0o644)
+    (folder / "notes.txt").write_text("")
+    (folder / "notes.txt").chmod(0o666)  # not a cache file: never read by numba
+    assert kernel_cache.distrust(folder) is None
+    (folder / "fast.f-1.py311.nbi").chmod(0o646)
+    assert kernel_cache.distrust(folder) == "fast.f-1.py311.nbi is writable by every user"
+    (folder / "fast.f-1.py311.nbi").chmod(0o644)
+    folder.chmod(0o757)
+    assert kernel_cache.distrust(folder) == "the folder is writable by every user"
+    folder.chmod(0o755)
+    real = os.stat
+    other = 4242 if uid != 4242 else 4243
+    monkeypatch.setattr(os, "stat", _stat_as(real, "fast.f-1.py311.nbi", st_uid=other))
+    assert kernel_cache.distrust(folder) == f"fast.f-1.py311.nbi belongs to another user (uid {other})"
+    # group-writable: only for a user-private group; gid 0 is no unknown user's own
+    monkeypatch.setattr(os, "stat", _stat_as(real, "fast.f-1.py311.nbi", st_uid=other, st_gid=0, st_mode=0o100664))
+    assert kernel_cache.distrust(folder, uid=other) == "fast.f-1.py311.nbi is writable by group 0, which has other users"
+
+
+def test_the_guard_does_not_read_a_cache_every_user_can_write(tmp_path):
+    pkg = _package(tmp_path, guarded=True)
+    assert _call(tmp_path) == "1"  # cached, in pkg/__pycache__
+    (pkg / "__pycache__").chmod(0o777)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), str(ROOT)])}
+    env.pop("NUMBA_CACHE_DIR", None)
+    out = subprocess.run([sys.executable, "-c", "from kc_pkg import kern; print(kern.f(), type(kern.f._cache).__name__)"],
+                         env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["1", "NullCache"]
+    assert out.stderr.strip().splitlines() == [
+        f"torobo_sim: numba's kernel cache {pkg / '__pycache__'} is not read: the folder is writable by every user "
+        "(the kernels compile in memory)"]

@@ -15,6 +15,13 @@ kernel of the module (numba then compiles them again on their next call and cach
 code), and records the digest. A change anywhere in those files costs one compile; stale code
 costs wrong answers. It runs at import, before any kernel is called; two processes importing
 at once both empty the cache and both record the same digest.
+
+numba stores its index and machine code as pickles, and loading a pickle runs code. So before
+numba reads anything the guard checks who could have placed those files (``distrust``): the
+cache folder and every ``.nbi``/``.nbc`` file in it must belong to this user (or root) and be
+writable by no one else: not by others, and by the group only when it is this user's own
+private group. Otherwise the module's kernels do not use the disk cache at all (they compile
+in memory, as without ``cache=True``), and one line on stderr names the folder and why.
 """
 
 from __future__ import annotations
@@ -24,6 +31,8 @@ import functools
 import hashlib
 import importlib.util
 import os
+import stat
+import sys
 import tempfile
 from pathlib import Path
 
@@ -114,15 +123,77 @@ def _cached_kernels(namespace: dict) -> list:
             and getattr(obj, "py_func", None) is not None and obj.py_func.__module__ == namespace["__name__"]]
 
 
+CACHE_SUFFIXES = (".nbi", ".nbc")  # numba's index and data files: pickles
+
+
+def _private_group(gid: int, uid: int) -> bool:
+    """Whether group ``gid`` is ``uid``'s own: its primary group, with no other listed member and
+    no other user's primary group (a user-private group, as a 002 umask expects)."""
+    try:
+        import grp
+        import pwd
+
+        if pwd.getpwuid(uid).pw_gid != gid or set(grp.getgrgid(gid).gr_mem) - {pwd.getpwuid(uid).pw_name}:
+            return False
+        return not any(u.pw_gid == gid and u.pw_uid != uid for u in pwd.getpwall())
+    except (ImportError, KeyError):
+        return False
+
+
+def distrust(folder: Path, uid: int | None = None) -> str | None:
+    """Why numba's cache in ``folder`` must not be read (a file in it another user may have
+    placed), or None when it may: the folder and each of its ``CACHE_SUFFIXES`` files belong to
+    ``uid`` (default this process's user) or root, and no one else can write them (the group
+    only when it is ``uid``'s private group, ``_private_group``). A folder that does not exist yet
+    is trusted: numba creates it, as this user."""
+    uid = os.getuid() if uid is None else uid
+    try:
+        entries = [folder, *(f for f in folder.iterdir() if f.suffix in CACHE_SUFFIXES)]
+    except FileNotFoundError:
+        return None
+    except OSError as e:
+        return f"cannot be listed ({e.strerror})"
+    for f in entries:
+        try:
+            st = f.stat()
+        except OSError:
+            continue  # gone since the listing: nothing to read
+        what = "the folder" if f == folder else f.name
+        if st.st_uid not in (uid, 0):
+            return f"{what} belongs to another user (uid {st.st_uid})"
+        if st.st_mode & stat.S_IWOTH:
+            return f"{what} is writable by every user"
+        if st.st_mode & stat.S_IWGRP and not _private_group(st.st_gid, uid):
+            return f"{what} is writable by group {st.st_gid}, which has other users"
+    return None
+
+
+def _refuse_cache(kernels: list, folder: Path, why: str) -> None:
+    """Turn off the on-disk cache of ``kernels`` (numba's ``NullCache``: compile in memory) and
+    say so on one line."""
+    from numba.core.caching import NullCache
+
+    for k in kernels:
+        k._cache = NullCache()
+    print(f"torobo_sim: numba's kernel cache {folder} is not read: {why} (the kernels compile in memory)",
+          file=sys.stderr)
+
+
 def guard(namespace: dict, package: str = PACKAGE) -> bool:
     """Empty numba's cache of the cached kernels in ``namespace`` (a module's ``globals()``)
     when the module's sources (``project_sources``) differ from those the cache was built from;
-    return whether it did. A cache folder that cannot be written is left to numba."""
+    return whether it did. A cache folder that cannot be written is left to numba; one that
+    another user could have written to (``distrust``) is not used at all."""
     kernels = _cached_kernels(namespace)
     if not kernels:
         return False
+    folder = Path(kernels[0]._cache._cache_path)
+    why = distrust(folder)
+    if why is not None:
+        _refuse_cache(kernels, folder, why)
+        return False
     digest = sources_digest(namespace["__file__"], package)
-    stamp = Path(kernels[0]._cache._cache_path) / (Path(namespace["__file__"]).stem + STAMP_SUFFIX)
+    stamp = folder / (Path(namespace["__file__"]).stem + STAMP_SUFFIX)
     try:
         if stamp.read_text() == digest:
             return False
