@@ -1,8 +1,10 @@
 """Argument parsing shared by several commands: the episode options of ``run``,
-``experiment`` and ``interact``, ``--set`` overrides, ``--seeds`` lists, and the files a run
-reads (which its output may not be)."""
+``experiment`` and ``interact``, ``--set`` overrides, ``--seeds`` lists, ``--allow-mixed`` of
+the commands that pool logs, and the files a run reads (which its output may not be)."""
 
 from __future__ import annotations
+
+import contextlib
 
 
 def task_help(what: str = "") -> str:
@@ -30,6 +32,25 @@ def add_episode_arguments(p, out_help: str) -> None:
     p.add_argument("--out", required=True, help=out_help)
     p.add_argument("--force", action="store_true", help="overwrite existing logs")
     add_set_argument(p)
+
+
+def add_allow_mixed(p) -> None:
+    """``--allow-mixed`` of the commands that pool logs (``analysis.inputs.check_numerics``)."""
+    p.add_argument("--allow-mixed", action="store_true",
+                   help="pool logs made under different numerics versions (default: refused)")
+
+
+@contextlib.contextmanager
+def allow_mixed_hint():
+    """A pooled set of logs of mixed numerics versions (``analysis.inputs.MixedNumerics``) as the
+    user's one-line error, naming the flag that pools them anyway."""
+    from torobo_sim.analysis.inputs import MixedNumerics
+    from torobo_sim.errors import UserError
+
+    try:
+        yield
+    except MixedNumerics as e:
+        raise UserError(f"{e} (--allow-mixed pools them anyway)") from None
 
 
 def parse_seeds(text: str | None, default) -> list[int]:

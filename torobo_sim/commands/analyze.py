@@ -7,12 +7,13 @@ HELP = 'statistics, report and figures from MCAP logs'  # the one line `torobo-s
 
 
 def configure(p):
+    from torobo_sim.commands._args import add_allow_mixed
+
     p.add_argument("runs", nargs="+", metavar="RUNS", help="MCAP run logs, or folders searched for *.mcap")
     p.add_argument("--out", metavar="DIR", help="output folder (created; its parent must exist); "
                    "required but for a sweep folder (default: SWEEP/analysis)")
     p.add_argument("--force", action="store_true", help="overwrite metrics.json/report.md/figures in DIR")
-    p.add_argument("--allow-mixed", action="store_true",
-                   help="pool logs made under different numerics versions (default: refused)")
+    add_allow_mixed(p)
 
 
 def run(args):
@@ -26,19 +27,16 @@ def run(args):
 def _run(args, bar):
     from pathlib import Path
 
-    from torobo_sim.analysis.inputs import MixedNumerics
     from torobo_sim.analysis.pipeline import analyze
     from torobo_sim.analysis.sweep import analyze_sweep, sweep_axes
+    from torobo_sim.commands._args import allow_mixed_hint
     from torobo_sim.errors import UserError
-
     from torobo_sim.fileio import refuse_same
 
     refuse_same(args.out, *args.runs)  # --force replaces the whole folder: never one holding an input
     if len(args.runs) == 1 and Path(args.runs[0]).is_dir() and sweep_axes(args.runs[0]):
-        try:
+        with allow_mixed_hint():
             res = analyze_sweep(args.runs[0], args.out, force=args.force, allow_mixed=args.allow_mixed)
-        except MixedNumerics as e:
-            raise UserError(f"{e} (--allow-mixed pools them anyway)") from None
         print(f"sweep over {', '.join(res['axes'])}: {sum(len(e) for p in res['effects'].values() for e in p.values())} "
               f"grid points -> {res['out_dir']}/sweep.json, sweep.md, figures/")
         for line in res["skipped"]:
@@ -46,10 +44,8 @@ def _run(args, bar):
         return 0
     if args.out is None:
         raise UserError("--out DIR is required (only a sweep folder has a default)")
-    try:
+    with allow_mixed_hint():
         result = analyze(args.runs, args.out, force=args.force, allow_mixed=args.allow_mixed, progress=bar)
-    except MixedNumerics as e:
-        raise UserError(f"{e} (--allow-mixed pools them anyway)") from None
     t = result["timing"]
     bar.close()
     print(f"analyzed {t['runs']} logs: read {t['read_s']:.2f} s, statistics+KPCA {t['compute_s']:.2f} s, "

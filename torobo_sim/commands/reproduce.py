@@ -6,6 +6,7 @@ HELP = 'write analysis/REPRODUCTION.md from the full experiments'  # the one lin
 
 def configure(p):
     from torobo_sim import paths
+    from torobo_sim.commands._args import add_allow_mixed
 
     p.add_argument("runs_dir", metavar="RUNS_DIR", help="folder of the experiments' MCAP logs (searched recursively)")
     p.add_argument("--out", default=str(paths.ANALYSIS_DIR), metavar="DIR",
@@ -14,8 +15,7 @@ def configure(p):
     p.add_argument("--allow-incomplete", action="store_true",
                    help="write it even if the set lacks some of the design's runs (the full study's tasks, "
                    "4 models, 3 policies; the gaps are stated)")
-    p.add_argument("--allow-mixed", action="store_true",
-                   help="pool logs made under different numerics versions (default: refused)")
+    add_allow_mixed(p)
 
 
 def run(args):
@@ -27,17 +27,16 @@ def run(args):
 
 
 def _run(args, bar):
-    from torobo_sim.analysis.inputs import MixedNumerics
     from torobo_sim.analysis.reproduction import IncompleteSet, reproduce
+    from torobo_sim.commands._args import allow_mixed_hint
     from torobo_sim.errors import UserError
     from torobo_sim.runner.study import design_tasks
 
     study_tasks = design_tasks() or ()  # the full study's tasks (studies/full.toml): a set of any of them needs all
     try:
-        result = reproduce(args.runs_dir, args.out, force=args.force, allow_incomplete=args.allow_incomplete,
-                           study_tasks=study_tasks, allow_mixed=args.allow_mixed, progress=bar)
-    except MixedNumerics as e:
-        raise UserError(f"{e} (--allow-mixed pools them anyway)") from None
+        with allow_mixed_hint():
+            result = reproduce(args.runs_dir, args.out, force=args.force, allow_incomplete=args.allow_incomplete,
+                               study_tasks=study_tasks, allow_mixed=args.allow_mixed, progress=bar)
     except IncompleteSet as e:
         raise UserError(f"{e}; use --allow-incomplete to report it anyway") from None
     bar.close()
