@@ -239,3 +239,29 @@ def test_a_studys_empty_block_is_kept_and_listed_as_not_generated(tmp_path):
 
 def test_no_study_block_of_the_docs_is_stale():
     assert docgen.stale_study_blocks() == [], "rerun the studies listed (torobo-sim study NAME)"
+
+
+def test_conditions_analysed_side_by_side_give_what_each_gives_alone(tmp_path):
+    """``analyze_conditions`` in two worker processes: each condition's result (and its
+    metrics.json) is the one of the same analysis run here, in the jobs' order; a worker's
+    error reaches the caller as the user's one-line error."""
+    import json
+
+    from torobo_sim.analysis import synthetic
+    from conftest import STUDY
+
+    jobs = []
+    for k, name in enumerate(("a", "b")):
+        logs = synthetic.write_experiment(tmp_path / name, models=2, tasks=(STUDY["task1"],), steps=300, seed=k)
+        jobs.append((name, logs, tmp_path / name / "analysis"))
+    alone = study_mod.analyze_conditions([(c, logs, tmp_path / f"{c}_alone") for c, logs, _f in jobs], max_parallel=1)
+    both = study_mod.analyze_conditions(jobs, max_parallel=2)
+    assert list(both) == ["a", "b"]
+    strip = lambda r: {k: v for k, v in r.items() if k not in ("out", "timing", "figures")}  # noqa: E731
+    for c, _logs, folder in jobs:
+        assert strip(both[c]) == strip(alone[c])
+        mine, theirs = (json.loads((f / "metrics.json").read_text()) for f in (folder, tmp_path / f"{c}_alone"))
+        assert strip(mine) == strip(theirs)
+    assert strip(both["a"]) != strip(both["b"])  # the seeds differ: a mix-up would show
+    with pytest.raises(UserError, match="no-such.mcap"):
+        study_mod.analyze_conditions([(c, [tmp_path / "no-such.mcap"], tmp_path / c) for c in ("x", "y")], max_parallel=2)

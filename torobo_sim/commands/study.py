@@ -17,7 +17,8 @@ def configure(p):
     p.add_argument("--out", metavar="DIR", help="folder of the study's logs (default: runs/studies/NAME; "
                    "runs whose finished log is there are not run again)")
     p.add_argument("--address", help="attach to this Ray cluster (default: RAY_ADDRESS, else a local Ray)")
-    p.add_argument("--max-parallel", type=int, metavar="N", help="runs at once (default: the cluster's CPUs)")
+    p.add_argument("--max-parallel", type=int, metavar="N", help="runs at once (default: the cluster's CPUs); also "
+                   "the conditions analysed at once, on this machine (default: its CPUs)")
 
 
 def run(args):

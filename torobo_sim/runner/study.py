@@ -26,7 +26,10 @@ a run whose finished log is in the folder is not run again), refuses to write an
 a run is missing, then computes and writes the block (``analysis.blocks``: its header records
 the spec's hash, the task files', models' and policy files' hashes, the numerics version and
 every input log's sha256) and the figure. Relative paths in a study are taken from the
-checkout (``paths.ROOT``).
+checkout (``paths.ROOT``). With one analysis per condition (``compute = "analyze"``, no
+``pool``), the conditions are analysed side by side in worker processes of this machine
+(``analyze_conditions``): the logs are this machine's files, so a Ray cluster's other nodes
+could not read them, and each result is the one the same analysis gives alone.
 """
 
 from __future__ import annotations
@@ -303,7 +306,7 @@ def run_study(name, out=None, address: str | None = None, max_parallel: int | No
     if missing:
         raise UserError(f"study {study.name}: {len(missing)} run(s) not done, e.g. {missing[0]}; nothing written "
                         "(run the study again: it resumes)")
-    blocks, figure = compute_and_write(study, out, plans, root)
+    blocks, figure = compute_and_write(study, out, plans, root, max_parallel=max_parallel)
     return {"study": study.name, "out": out, "runs": sum(len(p.runs) for _c, p in plans), "ran": ran,
             "blocks": blocks, "figure": figure}
 
@@ -320,9 +323,33 @@ def block_info(study: Study, plans, logs) -> dict:
             "logs": {Path(p).name: sha256_file(p) for p in sorted(logs)}}
 
 
-def compute_and_write(study: Study, out: Path, plans, root: Path = paths.ROOT):
+def analyze_conditions(jobs, max_parallel: int | None = None) -> dict:
+    """``jobs``: [(condition, logs, analysis folder)] -> {condition: ``pipeline.analyze`` result},
+    in the jobs' order. Up to ``max_parallel`` (default: this machine's CPUs) analyses at once,
+    each in a worker process of its own (spawned: nothing of this process's state is shared);
+    one job, or one CPU, runs here. A worker's error is raised here, and no job not yet started
+    starts after it."""
+    from concurrent.futures import ProcessPoolExecutor
+    import multiprocessing
+
+    from torobo_sim.analysis.pipeline import analyze
+
+    workers = min(len(jobs), max_parallel or os.cpu_count() or 1)
+    if workers <= 1:
+        return {c: analyze(logs, folder, force=True) for c, logs, folder in jobs}
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = {c: pool.submit(analyze, logs, folder, force=True) for c, logs, folder in jobs}
+        try:
+            return {c: f.result() for c, f in futures.items()}
+        except BaseException:
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
+
+
+def compute_and_write(study: Study, out: Path, plans, root: Path = paths.ROOT, max_parallel: int | None = None):
     """Compute the study's result from its logs and write its block(s) and figure; returns
-    (blocks written as 'DOC#NAME', figure path or None)."""
+    (blocks written as 'DOC#NAME', figure path or None). ``max_parallel``: analyses at once
+    (``analyze_conditions``)."""
     from torobo_sim.analysis import blocks, study_tables
 
     t = study.table
@@ -352,12 +379,11 @@ def compute_and_write(study: Study, out: Path, plans, root: Path = paths.ROOT):
     elif kind == "analyze":
         from torobo_sim.analysis.pipeline import analyze
 
-        results = {}
         if t.get("pool"):
-            results[""] = analyze(logs, out / "analysis", force=True)
+            results = {"": analyze(logs, out / "analysis", force=True)}
         else:
-            for cname, plan, runs in plans:
-                results[cname] = analyze([r.out for r in runs], plan.out_dir / "analysis", force=True)
+            results = analyze_conditions([(c, [r.out for r in runs], plan.out_dir / "analysis") for c, plan, runs in plans],
+                                         max_parallel)
         body = study_tables.TABLES[t["table"]](results, study)
         blocks.write_block(doc, t["block"], info, body)
         written.append(f"{doc}#{t['block']}")
