@@ -297,6 +297,23 @@ def test_a_short_run_logs_the_estimate_only_when_on(tmp_path):
     # observing only: the regulator read the study's E_r
     s = read_run(on, states=False).steps
     assert np.isfinite(s["regulator_input"]).all()
+    # read back as columns, and summarised over free generation (Task 1's first 100 steps are free)
+    from torobo_sim.analysis.inputs import load_runs
+    from torobo_sim.analysis.precision import precision_summaries
+    from torobo_sim.logs.reader import read_precision
+
+    cols = read_precision(on)
+    np.testing.assert_array_equal(cols["precision"], pi)
+    assert cols["step"].tolist() == list(range(40)) and read_precision(off) is None
+    (summary,) = precision_summaries(load_runs([on], states=False))["task1"]["adaptive"].values()
+    thr_low = read_run(on, states=False).run["regulation"]["thr_low"]
+    assert summary["n_free"] == 40 and summary["joints"][1] == "left_arm/joint_4"
+    np.testing.assert_allclose(summary["pi_free"], pi.mean(axis=0))
+    v = cols["unexplained"]
+    assert summary["innovation_over_thr_low"] == pytest.approx(np.median(v.sum(axis=1)) / thr_low)
+    assert summary["weighted_innovation_over_thr_low"] == pytest.approx(np.median((pi * v).sum(axis=1)) / thr_low)
+    assert summary["weighted_innovation_over_thr_low"] < summary["innovation_over_thr_low"]  # the stuck elbow's share
+    assert precision_summaries(load_runs([off], states=False)) == {}
 
 
 # --------------------------------------------------------------- the grid's table
@@ -340,6 +357,21 @@ def test_the_fault_grids_table_on_tiny_synthetic_results():
     fails = next(line for line in md.splitlines() if line.startswith("Faults where"))
     assert fails.endswith(": noise_005 (task1).")                    # the failing fault named plainly
     assert rows[("ideal", "precision")].count("|") == 8              # no check against itself
+    assert "Why, from the estimate" not in md                        # no run logged the estimate
+
+    def estimate(pi1, s, s_pi):
+        return {"task1": {"adaptive": {m: {"joints": ["a", "b", "c", "d"], "pi_free": [1.0, pi1 + 0.02 * k, 1.0, 0.9],
+                                           "innovation_over_thr_low": s + k, "weighted_innovation_over_thr_low": s_pi,
+                                           "n_free": 100} for k, m in enumerate(models)}}}
+    results["stuck_0__precision"]["precision"] = estimate(0.03, 20.0, 1.5)
+    results["ideal__precision"]["precision"] = estimate(0.97, 0.5, 0.5)
+    results["stuck_0__study"]["precision"] = estimate(0.5, 9.0, 9.0)   # the study's rule: not in this section
+    md = TABLES["precision_faults"](results, study)
+    why = md[md.index("Why, from the estimate"):].splitlines()
+    assert "| sensors | pi, a | pi, b | pi, c | pi, d | sum v / Thr_L | sum pi v / Thr_L |" in why
+    assert "| ideal | 1.00 | 1.00 | 1.00 | 0.90 | 2.00 | 0.50 |" in why          # pi 0.97 + 0.03 on average
+    assert "| left elbow stuck (from 0, all steps) | 1.00 | 0.06 | 1.00 | 0.90 | 21.50 | 1.50 |" in why
+    assert not any(line.startswith("| noise_005") for line in why)  # no estimate in its logs: no row
 
 
 def test_the_grids_sensitivity_section_counts_the_effects_and_the_between_check():

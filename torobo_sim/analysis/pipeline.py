@@ -12,6 +12,7 @@ from pathlib import Path
 from torobo_sim import __version__
 from torobo_sim.analysis import confounds, figures, fronts, latent, metrics, report, samples
 from torobo_sim.analysis.inputs import ensure_states, load_runs
+from torobo_sim.analysis.precision import precision_summaries
 from torobo_sim.analysis.output import check_out_dir, prepare_out_dir, staged_out_dir
 from torobo_sim.fileio import write_json, write_text
 
@@ -39,6 +40,9 @@ def compute(runs) -> dict:
                         "ci": "95% Student-t across models (n = models); paired differences per model"},
               "metrics": list(metrics.METRICS)}
     result.update(metrics.analyse(runs))
+    estimate = precision_summaries(runs)
+    if estimate:  # only where a run logged the sensory-precision estimate: other results as before
+        result["precision"] = estimate
     result["confounds"] = confounds.confounds(runs)
     result["fronts"] = fronts.fronts(runs)
     result["kpca"], kpca_panels = {}, {}

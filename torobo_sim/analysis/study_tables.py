@@ -246,7 +246,10 @@ def precision_faults(results: dict, study) -> str:
       sensors' (same rule), paired by model; "yes" where its mean is within +-5 percentage
       points (``SPECIFICITY_PP``), "NO" otherwise (n/a: the task has no free generation);
     - torque: the interaction excess torque, precision-aware minus the study's rule, paired by
-      model, with its 95 % CI; "higher" where the CI lies above 0, else "not higher"."""
+      model, with its 95 % CI; "higher" where the CI lies above 0, else "not higher".
+
+    Then the sensitivity section (``_pf_sensitivity``) and, where the runs logged the estimate,
+    why each fault came out as it did, from the estimate itself (``_pf_estimate``)."""
     grid = precision_grid(results)
     labels = {}
     for cname in results:
@@ -294,7 +297,49 @@ def precision_faults(results: dict, study) -> str:
              f"{SPECIFICITY_PP:g} pp of ideal: " + (", ".join(f"{labels.get(f, f)} ({t})" for t, f in sorted(fails))
                                                     if fails else "none") + ".")
     L += [""] + _pf_sensitivity(results)
+    estimate = _pf_estimate(results, list(labels), labels)
+    L += [""] + estimate if estimate else []
     return "\n".join(L) + "\n"
+
+
+def _pf_estimate(results: dict, faults: list, labels: dict) -> list[str]:
+    """Why, from the estimate itself: per task with free generation, per fault, the
+    precision-aware rule's adaptive runs over their free-generation steps (``metrics.json``
+    ``precision``, ``analysis.precision``): each observed joint's mean pi, and the unexplained
+    innovation summed over the joints, unweighted and weighted by pi, over Thr_L; mean across
+    models (a model's seeds averaged first). Empty where no run logged the estimate."""
+    cells, joints = {}, None
+    for cname, res in results.items():
+        fault, rule = _pf_fault_rule(cname)
+        if rule != "precision":
+            continue
+        for task, by_policy in res.get("precision", {}).items():
+            models = by_policy.get(ADAPTIVE, {})
+            if models:
+                cells[(task, fault)] = list(models.values())
+                joints = joints or next(iter(models.values()))["joints"]
+    if not cells:
+        return []
+    mean = lambda ms, key: f"{float(np.mean([m[key] for m in ms])):.2f}"  # noqa: E731
+    L = ["Why, from the estimate: the precision-aware rule's adaptive runs over their free-generation steps "
+         "(`analysis/precision.py`): each observed joint's mean precision pi, and the median over those steps of "
+         "the unexplained innovation v summed over the joints, unweighted (sum v) and as the weights keep it "
+         "(sum pi v), over the run's Thr_L, the level below which the error the regulator reads must fall for a "
+         "return to high w (a comparison of scales: v is the innovation, not that error); mean across models. "
+         "The estimate judges each joint's v against sigma^2; the regulator judges the error of all joints "
+         "together against Thr_L.", ""]
+    for task in sorted({t for t, _f in cells}):
+        L += [f"**{task}**", "", "| sensors | " + " | ".join(f"pi, {j}" for j in joints)
+              + " | sum v / Thr_L | sum pi v / Thr_L |", "|---|" + "---|" * (len(joints) + 2)]
+        for fault in faults:
+            ms = cells.get((task, fault))
+            if ms is None:
+                continue
+            pis = np.mean([m["pi_free"] for m in ms], axis=0)
+            L.append(f"| {labels.get(fault, fault)} | " + " | ".join(f"{p:.2f}" for p in pis)
+                     + f" | {mean(ms, 'innovation_over_thr_low')} | {mean(ms, 'weighted_innovation_over_thr_low')} |")
+        L.append("")
+    return L[:-1]
 
 
 def _pf_sensitivity(results: dict) -> list[str]:

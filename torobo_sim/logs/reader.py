@@ -125,6 +125,20 @@ def read_run(path, states: bool = True) -> RunLog:
     return RunLog(path=path, metadata=metadata, steps=cols, states=lat)
 
 
+def read_precision(path) -> dict | None:
+    """A run's sensory-precision estimate (``/torobo/precision``, ``schema.PRECISION_FIELDS``) as
+    columns: ``step`` (n,) and, per observed joint, ``innovation``, ``torque_deviation``,
+    ``explained``, ``unexplained``, ``precision`` (n, 4); None for a log without it (the estimate
+    was off in that run)."""
+    msgs = [m for _t, m in iter_topic(path, [schema.PRECISION_TOPIC])]
+    if not msgs:
+        return None
+    cols = {"step": np.array([m.step for m in msgs], dtype=np.int64)}
+    for name, *_ in schema.PRECISION_FIELDS[1:]:
+        cols[name] = np.array([list(getattr(m, name)) for m in msgs], dtype=float)
+    return cols
+
+
 def read_metadata(path) -> dict:
     """The log's metadata records (name -> dict of text), the ``run`` record's checksum
     checked (``schema.metadata_checksum``; a log written before checksums has none)."""

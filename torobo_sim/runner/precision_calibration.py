@@ -44,18 +44,19 @@ PRECISION_AWARE = {"regulation.precision_weighted": True, "inference.precision_w
 def logged_estimate(path) -> dict:
     """A run's stage-1 inputs: ``u``, ``d`` (T, 4) from ``/torobo/precision`` and ``free`` (T,)
     from the step rows' phase (all True for a task without free generation)."""
-    from torobo_sim.logs.reader import iter_topic, read_run
+    from torobo_sim.logs.reader import read_precision, read_run
     from torobo_sim.logs.schema import PRECISION_TOPIC
 
-    rows = {int(m.step): (list(m.innovation), list(m.torque_deviation)) for _t, m in iter_topic(path, [PRECISION_TOPIC])}
-    if not rows:
+    est = read_precision(path)
+    if est is None:
         raise UserError(f"{path}: log has no sensory-precision estimate on {PRECISION_TOPIC}")
     phase = np.asarray(read_run(path, states=False).steps["phase"])
-    steps = sorted(rows)
+    order = np.argsort(est["step"], kind="stable")
+    steps = est["step"][order]
     free = phase[steps] == "free"
     if not free.any():
         free = np.ones(len(steps), bool)
-    return {"u": np.array([rows[t][0] for t in steps]), "d": np.array([rows[t][1] for t in steps]), "free": free}
+    return {"u": est["innovation"][order], "d": est["torque_deviation"][order], "free": free}
 
 
 def logged_shares(path) -> dict:
@@ -63,8 +64,7 @@ def logged_shares(path) -> dict:
     rows' w and phase; with the estimate logged, also (recorded, not judged) the medians over
     free-generation steps of the signal the regulator read and of the fault joint's pi."""
     from torobo_sim import regime
-    from torobo_sim.logs.reader import iter_topic, read_run
-    from torobo_sim.logs.schema import PRECISION_TOPIC
+    from torobo_sim.logs.reader import read_precision, read_run
     from torobo_sim.pvrnn.precision import low_w_shares
 
     run = read_run(path, states=False)
@@ -72,8 +72,9 @@ def logged_shares(path) -> dict:
     free = np.asarray(run.steps["phase"]) == "free"
     out = low_w_shares(low, free)
     out["median_signal_free"] = float(np.median(np.asarray(run.steps["regulator_input"], float)[free]))
-    pis = {int(m.step): m.precision[FAULT_JOINT] for _t, m in iter_topic(path, [PRECISION_TOPIC])}
-    if pis:
+    est = read_precision(path)
+    if est is not None:
+        pis = dict(zip(est["step"].tolist(), est["precision"][:, FAULT_JOINT].tolist()))
         steps = np.asarray(run.steps["step"], int)
         out["median_fault_joint_pi_free"] = float(np.median([pis[int(t)] for t in steps[free]]))
     return out

@@ -1,0 +1,67 @@
+"""The sensory-precision estimate as the logs hold it (``/torobo/precision``; docs/method.md,
+section 8, "Sensory precision"), for the runs that logged it.
+
+Per run, over its free-generation steps (no human touching the robot: an innovation there comes
+from the sensors or the model, never from a push), with v_i(t) the unexplained innovation the
+estimate tracks for joint i and pi_i(t) its precision:
+
+    pi_i   mean of pi_i(t) over the free steps                          (per observed joint)
+    S      median over the free steps of  sum_i v_i(t) / Thr_L           (the innovation, all joints)
+    S_pi   median over the free steps of  sum_i pi_i(t) v_i(t) / Thr_L   (what the weights keep of it)
+
+Thr_L the run's ``[regulation] thr_low``, below which the error the regulator reads must fall
+for it to return to high w. The estimate judges each joint's v_i against sigma^2; S and S_pi
+put the innovation of all joints together on the regulator's scale (a comparison of scales:
+v is the innovation's, not the reconstruction error the regulator reads). A model's runs
+under several seeds are averaged first (``model_summary``). A run without the channel, or
+without free-generation steps, has no summary. Reads logs only.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from torobo_sim.logs.reader import read_precision
+
+FREE = "free"
+FIGURES = ("innovation_over_thr_low", "weighted_innovation_over_thr_low")
+
+
+def run_summary(run) -> dict | None:
+    """``run`` (``inputs.Run``): {"joints", "pi_free" (per joint), "innovation_over_thr_low" (S),
+    "weighted_innovation_over_thr_low" (S_pi), "n_free"} (module docstring), or None."""
+    est = read_precision(run.path)
+    steps = run.log.steps
+    free = set(np.asarray(steps["step"], np.int64)[np.asarray(steps["phase"]) == FREE].tolist())
+    if est is None or not free:
+        return None
+    rows = np.array([k for k, s in enumerate(est["step"].tolist()) if s in free], dtype=np.int64)
+    if rows.size == 0:
+        return None
+    pi, v = est["precision"][rows], est["unexplained"][rows]
+    thr_low = float(run.meta.regulation["thr_low"])
+    return {"joints": list(run.meta["observed_joints"]), "pi_free": pi.mean(axis=0).tolist(),
+            "innovation_over_thr_low": float(np.median(v.sum(axis=1)) / thr_low),
+            "weighted_innovation_over_thr_low": float(np.median((pi * v).sum(axis=1)) / thr_low),
+            "n_free": int(rows.size)}
+
+
+def model_summary(summaries: list[dict]) -> dict:
+    """One model's summary from its runs' (``run_summary``): each figure averaged over the runs,
+    the step counts summed."""
+    return {"joints": summaries[0]["joints"], "n_runs": len(summaries),
+            "pi_free": np.mean([s["pi_free"] for s in summaries], axis=0).tolist(),
+            **{k: float(np.mean([s[k] for s in summaries])) for k in FIGURES},
+            "n_free": sum(s["n_free"] for s in summaries)}
+
+
+def precision_summaries(runs) -> dict:
+    """task -> policy -> model -> ``model_summary`` of the runs whose log has the estimate and
+    free-generation steps (an empty dict when none has)."""
+    by = {}
+    for r in runs:
+        s = run_summary(r)
+        if s is not None:
+            by.setdefault(r.task, {}).setdefault(r.policy, {}).setdefault(r.model, []).append(s)
+    return {t: {p: {m: model_summary(v) for m, v in sorted(by_m.items())} for p, by_m in sorted(by_p.items())}
+            for t, by_p in sorted(by.items())}
