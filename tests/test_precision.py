@@ -372,6 +372,11 @@ def test_the_fault_grids_table_on_tiny_synthetic_results():
     assert "| ideal | 1.00 | 1.00 | 1.00 | 0.90 | 2.00 | 0.50 |" in why          # pi 0.97 + 0.03 on average
     assert "| left elbow stuck (from 0, all steps) | 1.00 | 0.06 | 1.00 | 0.90 | 21.50 | 1.50 |" in why
     assert not any(line.startswith("| noise_005") for line in why)  # no estimate in its logs: no row
+    from torobo_sim.analysis.report import precision_table
+
+    rows = precision_table(results["stuck_0__precision"]["precision"])   # report.md's table, per model
+    assert rows[2] == "| task | policy | model | pi, a | pi, b | pi, c | pi, d | sum v / Thr_L | sum pi v / Thr_L |"
+    assert rows[-1] == "| task1 | adaptive | m3 | 1.00 | 0.09 | 1.00 | 0.90 | 23.00 | 1.50 |"
 
 
 def test_the_grids_sensitivity_section_counts_the_effects_and_the_between_check():

@@ -65,3 +65,13 @@ def precision_summaries(runs) -> dict:
             by.setdefault(r.task, {}).setdefault(r.policy, {}).setdefault(r.model, []).append(s)
     return {t: {p: {m: model_summary(v) for m, v in sorted(by_m.items())} for p, by_m in sorted(by_p.items())}
             for t, by_p in sorted(by.items())}
+
+
+def table_header(joints) -> list[str]:
+    """The column names of a table of these summaries: pi per joint, then S and S_pi."""
+    return [f"pi, {j}" for j in joints] + ["sum v / Thr_L", "sum pi v / Thr_L"]
+
+
+def table_cells(pi_free, s: float, s_pi: float) -> list[str]:
+    """A row's cells under ``table_header``."""
+    return [f"{p:.2f}" for p in pi_free] + [f"{s:.2f}", f"{s_pi:.2f}"]

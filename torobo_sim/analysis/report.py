@@ -200,6 +200,8 @@ def render(result: dict, title: str = "Analysis report") -> str:
         L += [""]
     if any(r["policy"] == ADAPTIVE for r in result.get("per_run", [])):
         L += ["## Dwell statistics of every adaptive run", ""] + dwell_table(result["per_run"]) + [""]
+    if result.get("precision"):
+        L += ["## Sensory precision during free generation", ""] + precision_table(result["precision"]) + [""]
     if result.get("kpca"):
         L += ["## Kernel PCA (RBF)", ""]
         for name, k in result["kpca"].items():
@@ -220,6 +222,26 @@ def render(result: dict, title: str = "Analysis report") -> str:
     L += [f"| {i['file']} | `{i['sha256']}` | {i['task']} | {i['model']} | {i['policy']} | {i['seed']} | {i['steps']} |"
           for i in result["inputs"]]
     return "\n".join(L) + "\n"
+
+
+def precision_table(precision: dict) -> list[str]:
+    """The runs' sensory-precision estimate over free generation (``metrics.json`` ``precision``,
+    ``analysis.precision``): per task, policy and model, each observed joint's mean pi and the
+    unexplained innovation summed over the joints, unweighted and weighted by pi, over Thr_L."""
+    from torobo_sim.analysis.precision import table_cells, table_header
+
+    joints = next(m["joints"] for by_p in precision.values() for by_m in by_p.values() for m in by_m.values())
+    head = ["task", "policy", "model", *table_header(joints)]
+    L = ["Per task, policy and model (its seeds averaged), over the free-generation steps: each observed joint's "
+         "mean precision pi, and the median unexplained innovation v summed over the joints, unweighted and "
+         "weighted by pi, over the run's Thr_L (`analysis/precision.py`).", "",
+         "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for task, by_p in precision.items():
+        for policy, by_m in by_p.items():
+            for model, m in by_m.items():
+                L.append("| " + " | ".join([task, policy, model, *table_cells(
+                    m["pi_free"], m["innovation_over_thr_low"], m["weighted_innovation_over_thr_low"])]) + " |")
+    return L
 
 
 def front_lines(task: str, front: dict) -> list[str]:

@@ -320,7 +320,9 @@ def _pf_estimate(results: dict, faults: list, labels: dict) -> list[str]:
                 joints = joints or next(iter(models.values()))["joints"]
     if not cells:
         return []
-    mean = lambda ms, key: f"{float(np.mean([m[key] for m in ms])):.2f}"  # noqa: E731
+    from torobo_sim.analysis.precision import table_cells, table_header
+
+    mean = lambda ms, key: float(np.mean([m[key] for m in ms]))  # noqa: E731
     L = ["Why, from the estimate: the precision-aware rule's adaptive runs over their free-generation steps "
          "(`analysis/precision.py`): each observed joint's mean precision pi, and the median over those steps of "
          "the unexplained innovation v summed over the joints, unweighted (sum v) and as the weights keep it "
@@ -329,15 +331,15 @@ def _pf_estimate(results: dict, faults: list, labels: dict) -> list[str]:
          "The estimate judges each joint's v against sigma^2; the regulator judges the error of all joints "
          "together against Thr_L.", ""]
     for task in sorted({t for t, _f in cells}):
-        L += [f"**{task}**", "", "| sensors | " + " | ".join(f"pi, {j}" for j in joints)
-              + " | sum v / Thr_L | sum pi v / Thr_L |", "|---|" + "---|" * (len(joints) + 2)]
+        head = ["sensors", *table_header(joints)]
+        L += [f"**{task}**", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for fault in faults:
             ms = cells.get((task, fault))
             if ms is None:
                 continue
-            pis = np.mean([m["pi_free"] for m in ms], axis=0)
-            L.append(f"| {labels.get(fault, fault)} | " + " | ".join(f"{p:.2f}" for p in pis)
-                     + f" | {mean(ms, 'innovation_over_thr_low')} | {mean(ms, 'weighted_innovation_over_thr_low')} |")
+            row = table_cells(np.mean([m["pi_free"] for m in ms], axis=0), mean(ms, "innovation_over_thr_low"),
+                              mean(ms, "weighted_innovation_over_thr_low"))
+            L.append("| " + " | ".join([labels.get(fault, fault), *row]) + " |")
         L.append("")
     return L[:-1]
 
