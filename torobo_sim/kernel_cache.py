@@ -126,9 +126,11 @@ def _cached_kernels(namespace: dict) -> list:
 CACHE_SUFFIXES = (".nbi", ".nbc")  # numba's index and data files: pickles
 
 
+@functools.lru_cache(maxsize=None)
 def _private_group(gid: int, uid: int) -> bool:
     """Whether group ``gid`` is ``uid``'s own: its primary group, with no other listed member and
-    no other user's primary group (a user-private group, as a 002 umask expects)."""
+    no other user's primary group (a user-private group, as a 002 umask expects). Asked once
+    per process: the user database may be large."""
     try:
         import grp
         import pwd
