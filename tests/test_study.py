@@ -263,5 +263,7 @@ def test_conditions_analysed_side_by_side_give_what_each_gives_alone(tmp_path):
         mine, theirs = (json.loads((f / "metrics.json").read_text()) for f in (folder, tmp_path / f"{c}_alone"))
         assert strip(mine) == strip(theirs)
     assert strip(both["a"]) != strip(both["b"])  # the seeds differ: a mix-up would show
+    with pytest.raises(UserError, match="max_parallel 0: expected a positive number"):
+        study_mod.analyze_conditions(jobs, max_parallel=0)
     with pytest.raises(UserError, match="no-such.mcap"):
         study_mod.analyze_conditions([(c, [tmp_path / "no-such.mcap"], tmp_path / c) for c in ("x", "y")], max_parallel=2)

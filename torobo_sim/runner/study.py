@@ -334,6 +334,8 @@ def analyze_conditions(jobs, max_parallel: int | None = None) -> dict:
 
     from torobo_sim.analysis.pipeline import analyze
 
+    if max_parallel is not None and max_parallel < 1:
+        raise UserError(f"max_parallel {max_parallel}: expected a positive number of analyses at once")
     workers = min(len(jobs), max_parallel or os.cpu_count() or 1)
     if workers <= 1:
         return {c: analyze(logs, folder, force=True) for c, logs, folder in jobs}
