@@ -306,7 +306,7 @@ def run_study(name, out=None, address: str | None = None, max_parallel: int | No
     if missing:
         raise UserError(f"study {study.name}: {len(missing)} run(s) not done, e.g. {missing[0]}; nothing written "
                         "(run the study again: it resumes)")
-    blocks, figure = compute_and_write(study, out, plans, root, max_parallel=max_parallel)
+    blocks, figure = compute_and_write(study, out, plans, root, max_parallel=max_parallel, progress=progress)
     return {"study": study.name, "out": out, "runs": sum(len(p.runs) for _c, p in plans), "ran": ran,
             "blocks": blocks, "figure": figure}
 
@@ -323,35 +323,47 @@ def block_info(study: Study, plans, logs) -> dict:
             "logs": {Path(p).name: sha256_file(p) for p in sorted(logs)}}
 
 
-def analyze_conditions(jobs, max_parallel: int | None = None) -> dict:
+def analyze_conditions(jobs, max_parallel: int | None = None, progress: bool = False) -> dict:
     """``jobs``: [(condition, logs, analysis folder)] -> {condition: ``pipeline.analyze`` result},
     in the jobs' order. Up to ``max_parallel`` (default: this machine's CPUs) analyses at once,
     each in a worker process of its own (spawned: nothing of this process's state is shared);
     one job, or one CPU, runs here. A worker's error is raised here, and no job not yet started
-    starts after it."""
-    from concurrent.futures import ProcessPoolExecutor
+    starts after it. ``progress``: a bar on stderr, one tick per condition analysed."""
+    from concurrent.futures import ProcessPoolExecutor, as_completed
     import multiprocessing
+
+    from tqdm import tqdm
 
     from torobo_sim.analysis.pipeline import analyze
 
     if max_parallel is not None and max_parallel < 1:
         raise UserError(f"max_parallel {max_parallel}: expected a positive number of analyses at once")
     workers = min(len(jobs), max_parallel or os.cpu_count() or 1)
-    if workers <= 1:
-        return {c: analyze(logs, folder, force=True) for c, logs, folder in jobs}
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = {c: pool.submit(analyze, logs, folder, force=True) for c, logs, folder in jobs}
-        try:
-            return {c: f.result() for c, f in futures.items()}
-        except BaseException:
-            pool.shutdown(wait=True, cancel_futures=True)
-            raise
+    with tqdm(total=len(jobs), desc="analysing conditions", unit="condition", disable=not progress,
+              dynamic_ncols=True) as bar:
+        if workers <= 1:
+            out = {}
+            for c, logs, folder in jobs:
+                out[c] = analyze(logs, folder, force=True)
+                bar.update()
+            return out
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            futures = {c: pool.submit(analyze, logs, folder, force=True) for c, logs, folder in jobs}
+            try:
+                for _f in as_completed(futures.values()):
+                    _f.result()
+                    bar.update()
+                return {c: f.result() for c, f in futures.items()}
+            except BaseException:
+                pool.shutdown(wait=True, cancel_futures=True)
+                raise
 
 
-def compute_and_write(study: Study, out: Path, plans, root: Path = paths.ROOT, max_parallel: int | None = None):
+def compute_and_write(study: Study, out: Path, plans, root: Path = paths.ROOT, max_parallel: int | None = None,
+                      progress: bool = False):
     """Compute the study's result from its logs and write its block(s) and figure; returns
-    (blocks written as 'DOC#NAME', figure path or None). ``max_parallel``: analyses at once
-    (``analyze_conditions``)."""
+    (blocks written as 'DOC#NAME', figure path or None). ``max_parallel``, ``progress``: the
+    conditions' analyses at once, and their bar (``analyze_conditions``)."""
     from torobo_sim.analysis import blocks, study_tables
 
     t = study.table
@@ -385,7 +397,7 @@ def compute_and_write(study: Study, out: Path, plans, root: Path = paths.ROOT, m
             results = {"": analyze(logs, out / "analysis", force=True)}
         else:
             results = analyze_conditions([(c, [r.out for r in runs], plan.out_dir / "analysis") for c, plan, runs in plans],
-                                         max_parallel)
+                                         max_parallel, progress)
         body = study_tables.TABLES[t["table"]](results, study)
         blocks.write_block(doc, t["block"], info, body)
         written.append(f"{doc}#{t['block']}")
