@@ -147,7 +147,10 @@ def distrust(folder: Path, uid: int | None = None) -> str | None:
     placed), or None when it may: the folder and each of its ``CACHE_SUFFIXES`` files belong to
     ``uid`` (default this process's user) or root, and no one else can write them (the group
     only when it is ``uid``'s private group, ``_private_group``). A folder that does not exist yet
-    is trusted: numba creates it, as this user."""
+    is trusted: numba creates it, as this user. Without POSIX owners (Windows) there is nothing
+    to check here: None."""
+    if uid is None and not hasattr(os, "getuid"):
+        return None
     uid = os.getuid() if uid is None else uid
     try:
         entries = [folder, *(f for f in folder.iterdir() if f.suffix in CACHE_SUFFIXES)]
