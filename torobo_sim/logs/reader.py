@@ -89,11 +89,17 @@ def iter_topic(path, topics):
 
     Any failure of the reading stack on a corrupt, truncated or foreign file (mcap's own
     errors, struct, zstd, protobuf decoding) becomes one UserError naming the file; the try
-    covers only the library's reading, not the caller's use of the messages."""
+    covers only the library's reading, not the caller's use of the messages. A file whose
+    summary lists its channels, none of them on ``topics``, yields nothing without reading its
+    chunks (a run that did not log a channel)."""
     path = Path(path)
     try:
         with open(path, "rb") as f:
             reader = make_reader(f, validate_crcs=True, decoder_factories=[DecoderFactory()])
+            summary = reader.get_summary()
+            if summary is not None and summary.channels and not any(
+                    c.topic in topics for c in summary.channels.values()):
+                return
             for _schema, channel, _msg, decoded in reader.iter_decoded_messages(topics=topics):
                 yield channel.topic, decoded
     except FileNotFoundError:
