@@ -351,15 +351,22 @@ def study_sizes_table() -> str:
     return _table(("study", "runs", "network steps", "runs in"), rows)
 
 
-def model_cards_table(data: str, models_dir: Path | None = None) -> str:
-    """One row per shipped model card (``models_dir/*.json``) whose ``data`` is ``data``: its
-    epochs and wall time, the last epoch's per-step loss terms, and the quality check of its
-    free generation (the pass/fail columns only where the card's bar applies)."""
+def _cards_of(data: str, models_dir: Path | None = None) -> list[tuple[Path, dict]]:
+    """(path, card) of each model card ``models_dir/*.json`` (default ``models/``) whose ``data``
+    is ``data``, by name; a one-line UserError if there is none."""
     models_dir = paths.ROOT / "models" if models_dir is None else models_dir
     cards = [(f, _read_json(f, "model card")) for f in sorted(models_dir.glob("*.json"))]
     cards = [(f, c) for f, c in cards if isinstance(c, dict) and c.get("data") == data]
     if not cards:
         raise UserError(f"{models_dir}: no model card with data {data!r}")
+    return cards
+
+
+def model_cards_table(data: str, models_dir: Path | None = None) -> str:
+    """One row per shipped model card (``models_dir/*.json``) whose ``data`` is ``data``: its
+    epochs and wall time, the last epoch's per-step loss terms, and the quality check of its
+    free generation (the pass/fail columns only where the card's bar applies)."""
+    cards = _cards_of(data, models_dir)
     head = ["model", "epochs", "wall s", "F/step", "recon/step", "KL1", "KL2", "period", "counts A/B/C/D"]
     rows, bars = [], []
     for path, c in cards:
@@ -391,13 +398,8 @@ def weights_norm_table(data: str, models_dir: Path | None = None) -> str:
     from torobo_sim.pvrnn.adapt import flatten
     from torobo_sim.pvrnn.checkpoint import load_model
 
-    models_dir = paths.ROOT / "models" if models_dir is None else models_dir
-    cards = [(f, _read_json(f, "model card")) for f in sorted(models_dir.glob("*.json"))]
-    names = [f.with_suffix(".pt") for f, c in cards if isinstance(c, dict) and c.get("data") == data]
-    if not names:
-        raise UserError(f"{models_dir}: no model card with data {data!r}")
     rows = []
-    for pt in names:
+    for pt in (f.with_suffix(".pt") for f, _c in _cards_of(data, models_dir)):
         theta, _ = flatten(load_model(pt)[0].state_dict())
         rows.append([pt.stem, f"{theta.size}", f"{float(np.linalg.norm(theta)):.1f}"])
     return (f"From the checkpoints `models/*.pt` whose card has data `{data}`:\n\n"
