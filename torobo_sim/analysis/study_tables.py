@@ -253,7 +253,8 @@ def precision_faults(results: dict, study) -> str:
     grid = precision_grid(results)
     labels = {}
     for cname in results:
-        labels.setdefault(_pf_fault_rule(cname)[0], _label(study, cname).rpartition(", ")[0] or _label(study, cname))
+        label = _label(study, cname)  # "FAULT, RULE": the fault's own text may hold commas
+        labels.setdefault(_pf_fault_rule(cname)[0], label.rpartition(", ")[0] or label)
     L = ["### Sensory precision: every sensor fault under both rules", "", _made_by(study), "",
          "Adaptive policy; mean [95 % CI] across models (a model's seeds averaged first). Rules: *study* the "
          "study's E_r; *precision* the precision-aware rule (precision-weighted E_r and error regression, "
