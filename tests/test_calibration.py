@@ -78,6 +78,21 @@ def test_dwells_and_bounce_backs():
     assert st["median_dwell_high"] == 3 and st["bounce_fraction"] == 0.5
 
 
+def test_free_generation_low_w_split_into_carried_over_and_entered():
+    from torobo_sim.analysis.metrics import low_w_fraction_by_phase
+
+    F, I = "free", "interaction"
+    phase = np.array([F, F, F, I, I, F, F, F, F, I, F, F, F])
+    high = np.array([1, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0], bool)
+    # segments [0, 3) opens high (its low step 1 is entered), [5, 9) opens low: 2 steps carried over,
+    # then high, then step 8 entered; [10, 13) opens low and never returns: 3 steps carried over
+    o = samples.free_low_w_origin(phase, high)
+    assert o == {"carried": 5 / 10, "entered": 2 / 10, "segments": 3, "low_starts": 2, "carry_steps": 2.5}
+    assert o["carried"] + o["entered"] == low_w_fraction_by_phase(phase, high)["free"]
+    assert samples.free_low_w_origin(phase, np.ones(13, bool))["carry_steps"] is None
+    assert samples.free_low_w_origin(np.array([I, I]), np.zeros(2, bool)) is None   # no free generation
+
+
 def test_min_dwell_holds_each_regime():
     p = RegulationParams(**{**PARAMS.__dict__, "min_dwell": 7})
     reg = MetaPriorRegulator(p, seed=0)

@@ -319,10 +319,13 @@ def test_a_short_run_logs_the_estimate_only_when_on(tmp_path):
 # --------------------------------------------------------------- the grid's table
 
 
-def _result(shares: dict) -> dict:
-    """A ``pipeline.analyze`` result's ``runs`` tree: model -> (free, interaction, torque)."""
+def _result(shares: dict, origin=None) -> dict:
+    """A ``pipeline.analyze`` result's ``runs`` tree: model -> (free, interaction, torque), and
+    ``origin`` (model -> ``low_w_free_origin``) where given."""
     return {"runs": {"task1": {"adaptive": {m: {"low_w_fraction": {"free": f, "interaction": i},
-                                                "all": {"excess_torque": tq}} for m, (f, i, tq) in shares.items()}}}}
+                                                "all": {"excess_torque": tq},
+                                                **({"low_w_free_origin": origin[m]} if origin else {})}
+                                            for m, (f, i, tq) in shares.items()}}}}
 
 
 def test_the_fault_grids_table_on_tiny_synthetic_results():
@@ -345,7 +348,8 @@ def test_the_fault_grids_table_on_tiny_synthetic_results():
     study = SimpleNamespace(name="precision_faults", path=Path("studies/precision_faults.toml"),
                             table={"conditions": labels})
     grid = precision_grid(results)
-    assert grid[("task1", "stuck_0", "precision")]["m2"] == pytest.approx({"free": 0.14, "interaction": 0.6, "torque": 13.0})
+    assert grid[("task1", "stuck_0", "precision")]["m2"] == {"free": pytest.approx(0.14), "interaction": 0.6,
+                                                               "torque": 13.0, "origin": None}
     md = TABLES["precision_faults"](results, study)
     rows = {tuple(c.strip() for c in line.split("|")[1:3]): line for line in md.splitlines() if line.startswith("| ")}
     stuck = rows[("left elbow stuck (from 0, all steps)", "precision")]   # a comma of its own kept
@@ -358,6 +362,21 @@ def test_the_fault_grids_table_on_tiny_synthetic_results():
     assert fails.endswith(": noise_005 (task1).")                    # the failing fault named plainly
     assert rows[("ideal", "precision")].count("|") == 8              # no check against itself
     assert "Why, from the estimate" not in md                        # no run logged the estimate
+    assert "Where the free-generation low-w time" not in md          # no split of it in these results
+
+    def origin(carried, entered, starts):
+        return {m: {"carried": carried + 0.01 * k, "entered": entered, "segments": 10, "low_starts": starts + k,
+                    "carry_steps": None if starts + k == 0 else 40.0} for k, m in enumerate(models)}
+    results["stuck_0__precision"]["runs"] = _result(
+        {m: (0.12 + 0.01 * k, 0.6, 11.0 + k) for k, m in enumerate(models)}, origin(0.11, 0.01, 3))["runs"]
+    results["ideal__precision"]["runs"] = _result(ideal, origin(0.09, 0.01, 0))["runs"]
+    md = TABLES["precision_faults"](results, study)
+    split = md[md.index("Where the free-generation low-w time"):].splitlines()
+    assert ("| left elbow stuck (from 0, all steps) | precision | 12.5 [10.4, 14.6] | 1.0 [1.0, 1.0] | "
+            "4.5 [2.4, 6.6] of 10.0 | 40.0 [40.0, 40.0] |") in split   # carried 11-14 % (+1 entered: the free share), 3-6 low starts
+    ideal_row = next(line for line in split if line.startswith("| ideal | precision"))
+    assert ideal_row.endswith("| 1.5 [-0.6, 3.6] of 10.0 | 40.0 [40.0, 40.0] |")  # m0 never opens low: no steps
+    assert not any(line.startswith("| noise_005") for line in split)  # no split in its results: no row
 
     def estimate(pi1, s, s_pi):
         return {"task1": {"adaptive": {m: {"joints": ["a", "b", "c", "d"], "pi_free": [1.0, pi1 + 0.02 * k, 1.0, 0.9],

@@ -116,3 +116,34 @@ def interaction_mean(steps: dict, field: str) -> float | None:
         return None
     inter = np.asarray(steps["phase"]) == "interaction"
     return regime_means(steps[field], np.ones(inter.size, bool), inter)["high"][0]
+
+
+def free_low_w_origin(phase, high) -> dict | None:
+    """Where a run's low-w time in free generation comes from (None: no free-generation steps).
+
+    The free-generation steps fall into segments, maximal runs of consecutive "free" steps. A
+    segment [a, b) that opens under low w (not high[a]: the regime the preceding interaction
+    left) carries low w over until its first high-w step f (f = b when w never returns):
+
+        carried  = (sum over segments opening at low w of (f - a)) / N_free
+        entered  = (low-w free steps not carried over) / N_free
+
+    so that carried + entered is the free-generation low-w share (``low_w_fraction_by_phase``).
+    An entered step is low w that began inside free generation, where nobody touches the robot;
+    a carried step is the time the regulator takes to return to high w once the human has let
+    go. Also: ``segments``, the number of free segments, ``low_starts``, how many of them open
+    at low w, and ``carry_steps``, the mean of f - a over those (None when none does)."""
+    free = np.asarray(phase) == "free"
+    high = np.asarray(high, dtype=bool)
+    n_free = int(free.sum())
+    if n_free == 0:
+        return None
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], free.astype(np.int8), [0]])))
+    carried = []
+    for a, b in zip(edges[::2], edges[1::2]):
+        if not high[a]:
+            up = np.flatnonzero(high[a:b])
+            carried.append(int(up[0]) if up.size else int(b - a))
+    low_free = int((free & ~high).sum())
+    return {"carried": sum(carried) / n_free, "entered": (low_free - sum(carried)) / n_free,
+            "segments": int(edges.size // 2), "low_starts": len(carried), "carry_steps": float(np.mean(carried)) if carried else None}

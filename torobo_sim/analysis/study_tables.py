@@ -195,8 +195,9 @@ def _pf_fault_rule(cname: str) -> tuple[str, str]:
 
 def precision_grid(results: dict) -> dict:
     """(task, fault, rule) -> model -> {"free", "interaction" (low-w shares), "torque" (the
-    interaction excess torque: the mean over the summary samples, N*m)}, adaptive runs, a
-    model's seeds averaged (``metrics.model_summary``)."""
+    interaction excess torque: the mean over the summary samples, N*m), "origin" (where the
+    free-generation low-w time comes from, ``samples.free_low_w_origin``; None without free
+    generation)}, adaptive runs, a model's seeds averaged (``metrics.model_summary``)."""
     grid = {}
     for cname, res in results.items():
         fault, rule = _pf_fault_rule(cname)
@@ -204,8 +205,18 @@ def precision_grid(results: dict) -> dict:
             for model, m in by_policy.get(ADAPTIVE, {}).items():
                 grid.setdefault((task, fault, rule), {})[model] = {
                     "free": m["low_w_fraction"]["free"], "interaction": m["low_w_fraction"]["interaction"],
-                    "torque": m["all"]["excess_torque"]}
+                    "torque": m["all"]["excess_torque"], "origin": m.get("low_w_free_origin")}
     return grid
+
+
+def _pf_cells(cells: dict, task: str, faults):
+    """(fault, rule, cell) of ``cells`` (keyed (task, fault, rule)) for one task: the faults in
+    the order given, each fault's rules in ``PRECISION_RULES`` order, absent cells left out."""
+    for fault in faults:
+        for rule in PRECISION_RULES:
+            cell = cells.get((task, fault, rule))
+            if cell is not None:
+                yield fault, rule, cell
 
 
 def _pf_paired(a: dict, b: dict, key: str, scale: float = 1.0) -> dict:
@@ -267,28 +278,24 @@ def precision_faults(results: dict, study) -> str:
               "| sensors | rule | low w, free generation (%) | low w, interaction (%) | excess torque, interaction (N·m) "
               "| specificity (pp) | torque, precision − study (N·m) |",
               "|---|---|---|---|---|---|---|"]
-        for fault in faults:
-            for rule in PRECISION_RULES:
-                cell = grid.get((task, fault, rule))
-                if cell is None:
-                    continue
-                vals = list(cell.values())
-                spec = tq = ""
-                if rule == "precision":
-                    ideal = grid.get((task, PRECISION_IDEAL, rule))
-                    if ideal is not None and fault != PRECISION_IDEAL:
-                        d = _pf_paired(cell, ideal, "free", 100.0)
-                        spec = "n/a" if d["mean"] is None else \
-                            f"{_pf_diff_text(d)} {'yes' if abs(d['mean']) <= SPECIFICITY_PP else 'NO'}"
-                    other = grid.get((task, fault, "study"))
-                    if other is not None:
-                        d = _pf_paired(cell, other, "torque")
-                        verdict = "n/a" if d["mean"] is None else \
-                            ("higher" if d["ci_low"] is not None and d["ci_low"] > 0 else "not higher")
-                        tq = f"{_pf_diff_text(d, 2)} {verdict}"
-                L.append(f"| {labels.get(fault, fault)} | {rule} | {_pf_ci([v['free'] for v in vals], 100.0)} | "
-                         f"{_pf_ci([v['interaction'] for v in vals], 100.0)} | {_pf_ci([v['torque'] for v in vals], 1.0, 2)} "
-                         f"| {spec} | {tq} |")
+        for fault, rule, cell in _pf_cells(grid, task, faults):
+            vals = list(cell.values())
+            spec = tq = ""
+            if rule == "precision":
+                ideal = grid.get((task, PRECISION_IDEAL, rule))
+                if ideal is not None and fault != PRECISION_IDEAL:
+                    d = _pf_paired(cell, ideal, "free", 100.0)
+                    spec = "n/a" if d["mean"] is None else \
+                        f"{_pf_diff_text(d)} {'yes' if abs(d['mean']) <= SPECIFICITY_PP else 'NO'}"
+                other = grid.get((task, fault, "study"))
+                if other is not None:
+                    d = _pf_paired(cell, other, "torque")
+                    verdict = "n/a" if d["mean"] is None else \
+                        ("higher" if d["ci_low"] is not None and d["ci_low"] > 0 else "not higher")
+                    tq = f"{_pf_diff_text(d, 2)} {verdict}"
+            L.append(f"| {labels.get(fault, fault)} | {rule} | {_pf_ci([v['free'] for v in vals], 100.0)} | "
+                     f"{_pf_ci([v['interaction'] for v in vals], 100.0)} | {_pf_ci([v['torque'] for v in vals], 1.0, 2)} "
+                     f"| {spec} | {tq} |")
         L.append("")
     fails = [(task, f) for (task, f, r), cell in grid.items() if r == "precision" and f != PRECISION_IDEAL
              and (task, PRECISION_IDEAL, r) in grid
@@ -298,9 +305,46 @@ def precision_faults(results: dict, study) -> str:
              f"{SPECIFICITY_PP:g} pp of ideal: " + (", ".join(f"{labels.get(f, f)} ({t})" for t, f in sorted(fails))
                                                     if fails else "none") + ".")
     L += [""] + _pf_sensitivity(results)
+    origin = _pf_origin(grid, list(labels), labels)
+    L += [""] + origin if origin else []
     estimate = _pf_estimate(results, list(labels), labels)
     L += [""] + estimate if estimate else []
     return "\n".join(L) + "\n"
+
+
+def _pf_origin(grid: dict, faults: list, labels: dict) -> list[str]:
+    """Where the free-generation low-w time comes from, per task with free generation, per
+    fault x rule (``samples.free_low_w_origin``, adaptive runs): the share of free-generation
+    steps under low w carried over from interaction (from a free segment's first step until
+    w returns to high) and entered within free generation (%), mean [95 % CI across models];
+    the free segments opening at low w per run and the mean steps those take to return to high
+    w, mean across models. The first two add up to the grid's free-generation low-w share.
+    Empty where no run has free generation."""
+    rows = {}
+    for (task, fault, rule), cell in grid.items():
+        origins = [o for o in (v["origin"] for v in cell.values()) if o is not None]
+        if origins:
+            rows[(task, fault, rule)] = origins
+    if not rows:
+        return []
+    per_run = lambda os, k: _pf_ci([o[k] for o in os], 1.0, 1)  # noqa: E731
+    L = ["Where the free-generation low-w time comes from (adaptive runs; `analysis/samples.py`, "
+         "`free_low_w_origin`): a free-generation segment that opens under low w, as the interaction before "
+         "it left the regulator, carries low w over until w first returns to high; every other low-w step of "
+         "free generation was entered there, with nobody touching the robot. The two shares add up to the "
+         "free-generation low-w share above. Segments opening at low w are counted per run, out of "
+         "its free segments, and their steps until high w are averaged; mean [95 % CI] across models.", ""]
+    for task in sorted({k[0] for k in rows}):
+        L += [f"**{task}**", "",
+              "| sensors | rule | low w carried over from interaction (%) | low w entered in free generation (%) "
+              "| free segments opening at low w, per run | their steps until high w |",
+              "|---|---|---|---|---|---|"]
+        for fault, rule, os_ in _pf_cells(rows, task, faults):
+            L.append(f"| {labels.get(fault, fault)} | {rule} | {_pf_ci([o['carried'] for o in os_], 100.0)} | "
+                     f"{_pf_ci([o['entered'] for o in os_], 100.0)} | {per_run(os_, 'low_starts')} of "
+                     f"{np.mean([o['segments'] for o in os_]):.1f} | {per_run(os_, 'carry_steps')} |")
+        L.append("")
+    return L[:-1]
 
 
 def _pf_estimate(results: dict, faults: list, labels: dict) -> list[str]:
