@@ -309,11 +309,37 @@ def test_a_short_run_logs_the_estimate_only_when_on(tmp_path):
     thr_low = read_run(on, states=False).run["regulation"]["thr_low"]
     assert summary["n_free"] == 40 and summary["joints"][1] == "left_arm/joint_4"
     np.testing.assert_allclose(summary["pi_free"], pi.mean(axis=0))
+    assert summary["pi_interaction"] is None                          # 40 steps: no interaction yet
     v = cols["unexplained"]
     assert summary["innovation_over_thr_low"] == pytest.approx(np.median(v.sum(axis=1)) / thr_low)
     assert summary["weighted_innovation_over_thr_low"] == pytest.approx(np.median((pi * v).sum(axis=1)) / thr_low)
     assert summary["weighted_innovation_over_thr_low"] < summary["innovation_over_thr_low"]  # the stuck elbow's share
     assert precision_summaries(load_runs([off], states=False)) == {}
+
+
+def test_the_estimates_summary_splits_free_generation_from_interaction(monkeypatch):
+    """pi is averaged per phase: free generation (S and S_pi too) and, apart, interaction."""
+    from types import SimpleNamespace
+
+    from torobo_sim.analysis import precision as AP
+
+    phase = np.array(["free"] * 4 + ["interaction"] * 3 + ["free"] * 2)
+    pi = np.ones((9, 4)); pi[:, 1] = [0.1, 0.1, 0.1, 0.1, 0.5, 0.6, 0.7, 0.1, 0.1]
+    v = np.full((9, 4), 0.002)
+    est = {"step": np.arange(9), "precision": pi, "unexplained": v}
+    monkeypatch.setattr(AP, "read_precision", lambda path: est)
+    class Meta(dict):  # a run's metadata: its fields by key, its task's regulation as an attribute
+        regulation = {"thr_low": 0.004}
+
+    run = SimpleNamespace(path="x.mcap", log=SimpleNamespace(steps={"step": np.arange(9), "phase": phase}),
+                          meta=Meta(observed_joints=["a", "b", "c", "d"]))
+    s = AP.run_summary(run)
+    assert s["n_free"] == 6 and s["pi_free"] == pytest.approx([1.0, 0.1, 1.0, 1.0])
+    assert s["pi_interaction"] == pytest.approx([1.0, 0.6, 1.0, 1.0])
+    assert s["innovation_over_thr_low"] == pytest.approx(2.0)            # 4 x 0.002 / 0.004
+    assert s["weighted_innovation_over_thr_low"] == pytest.approx(1.55)  # (3 + 0.1) x 0.002 / 0.004
+    m = AP.model_summary([s, {**s, "pi_interaction": None}])
+    assert m["pi_interaction"] == pytest.approx([1.0, 0.6, 1.0, 1.0])     # over the run that has it
 
 
 # --------------------------------------------------------------- the grid's table
@@ -380,6 +406,7 @@ def test_the_fault_grids_table_on_tiny_synthetic_results():
 
     def estimate(pi1, s, s_pi):
         return {"task1": {"adaptive": {m: {"joints": ["a", "b", "c", "d"], "pi_free": [1.0, pi1 + 0.02 * k, 1.0, 0.9],
+                                           "pi_interaction": None if k == 3 else [1.0, 0.5 + 0.1 * k, 1.0, 1.0],
                                            "innovation_over_thr_low": s + k, "weighted_innovation_over_thr_low": s_pi,
                                            "n_free": 100} for k, m in enumerate(models)}}}
     results["stuck_0__precision"]["precision"] = estimate(0.03, 20.0, 1.5)
@@ -387,15 +414,18 @@ def test_the_fault_grids_table_on_tiny_synthetic_results():
     results["stuck_0__study"]["precision"] = estimate(0.5, 9.0, 9.0)   # the study's rule: not in this section
     md = TABLES["precision_faults"](results, study)
     why = md[md.index("Why, from the estimate"):].splitlines()
-    assert "| sensors | pi, a | pi, b | pi, c | pi, d | sum v / Thr_L | sum pi v / Thr_L |" in why
-    assert "| ideal | 1.00 | 1.00 | 1.00 | 0.90 | 2.00 | 0.50 |" in why          # pi 0.97 + 0.03 on average
-    assert "| left elbow stuck (from 0, all steps) | 1.00 | 0.06 | 1.00 | 0.90 | 21.50 | 1.50 |" in why
+    assert ("| sensors | pi, a (free / interaction) | pi, b (free / interaction) | pi, c (free / interaction) "
+            "| pi, d (free / interaction) | sum v / Thr_L | sum pi v / Thr_L |") in why
+    # pi 0.97 + 0.03 on average in free generation; in interaction 0.5-0.7 over the three models that have it
+    assert "| ideal | 1.00 / 1.00 | 1.00 / 0.60 | 1.00 / 1.00 | 0.90 / 1.00 | 2.00 | 0.50 |" in why
+    assert "| left elbow stuck (from 0, all steps) | 1.00 / 1.00 | 0.06 / 0.60 | 1.00 / 1.00 | 0.90 / 1.00 | 21.50 | 1.50 |" in why
     assert not any(line.startswith("| noise_005") for line in why)  # no estimate in its logs: no row
     from torobo_sim.analysis.report import precision_table
 
     rows = precision_table(results["stuck_0__precision"]["precision"])   # report.md's table, per model
-    assert rows[2] == "| task | policy | model | pi, a | pi, b | pi, c | pi, d | sum v / Thr_L | sum pi v / Thr_L |"
-    assert rows[-1] == "| task1 | adaptive | m3 | 1.00 | 0.09 | 1.00 | 0.90 | 23.00 | 1.50 |"
+    assert rows[2].startswith("| task | policy | model | pi, a (free / interaction) | pi, b (free / interaction) |")
+    assert rows[-2] == "| task1 | adaptive | m2 | 1.00 / 1.00 | 0.07 / 0.70 | 1.00 / 1.00 | 0.90 / 1.00 | 22.00 | 1.50 |"
+    assert rows[-1] == "| task1 | adaptive | m3 | 1.00 / n/a | 0.09 / n/a | 1.00 / n/a | 0.90 / n/a | 23.00 | 1.50 |"
 
 
 def test_the_grids_sensitivity_section_counts_the_effects_and_the_between_check():

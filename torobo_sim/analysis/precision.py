@@ -6,6 +6,7 @@ from the sensors or the model, never from a push), with v_i(t) the unexplained i
 estimate tracks for joint i and pi_i(t) its precision:
 
     pi_i   mean of pi_i(t) over the free steps                          (per observed joint)
+    pi'_i  mean of pi_i(t) over the interaction steps                   (per observed joint; none without)
     S      median over the free steps of  sum_i v_i(t) / Thr_L           (the innovation, all joints)
     S_pi   median over the free steps of  sum_i pi_i(t) v_i(t) / Thr_L   (what the weights keep of it)
 
@@ -23,34 +24,42 @@ import numpy as np
 
 from torobo_sim.logs.reader import read_precision
 
-FREE = "free"
+FREE, INTERACTION = "free", "interaction"
 FIGURES = ("innovation_over_thr_low", "weighted_innovation_over_thr_low")
 
 
 def run_summary(run) -> dict | None:
-    """``run`` (``inputs.Run``): {"joints", "pi_free" (per joint), "innovation_over_thr_low" (S),
+    """``run`` (``inputs.Run``): {"joints", "pi_free" (per joint), "pi_interaction" (pi', per
+    joint, None without interaction steps), "innovation_over_thr_low" (S),
     "weighted_innovation_over_thr_low" (S_pi), "n_free"} (module docstring), or None."""
     est = read_precision(run.path)
-    steps = run.log.steps
-    free = set(np.asarray(steps["step"], np.int64)[np.asarray(steps["phase"]) == FREE].tolist())
-    if est is None or not free:
+    if est is None:
         return None
-    rows = np.array([k for k, s in enumerate(est["step"].tolist()) if s in free], dtype=np.int64)
+    steps = run.log.steps
+    step, phase = np.asarray(steps["step"], np.int64), np.asarray(steps["phase"])
+
+    def rows_of(name):  # the estimate's rows at the steps of this phase
+        wanted = set(step[phase == name].tolist())
+        return np.array([k for k, s in enumerate(est["step"].tolist()) if s in wanted], dtype=np.int64)
+
+    rows, inter = rows_of(FREE), rows_of(INTERACTION)
     if rows.size == 0:
         return None
     pi, v = est["precision"][rows], est["unexplained"][rows]
     thr_low = float(run.meta.regulation["thr_low"])
     return {"joints": list(run.meta["observed_joints"]), "pi_free": pi.mean(axis=0).tolist(),
+            "pi_interaction": est["precision"][inter].mean(axis=0).tolist() if inter.size else None,
             "innovation_over_thr_low": float(np.median(v.sum(axis=1)) / thr_low),
             "weighted_innovation_over_thr_low": float(np.median((pi * v).sum(axis=1)) / thr_low),
             "n_free": int(rows.size)}
 
 
 def model_summary(summaries: list[dict]) -> dict:
-    """One model's summary from its runs' (``run_summary``): each figure averaged over the runs,
-    the step counts summed."""
+    """One model's summary from its runs' (``run_summary``): each figure averaged over the runs
+    (``pi_interaction`` over those that have it), the step counts summed."""
     return {"joints": summaries[0]["joints"], "n_runs": len(summaries),
             "pi_free": np.mean([s["pi_free"] for s in summaries], axis=0).tolist(),
+            "pi_interaction": mean_of_present([s["pi_interaction"] for s in summaries]),
             **{k: float(np.mean([s[k] for s in summaries])) for k in FIGURES},
             "n_free": sum(s["n_free"] for s in summaries)}
 
@@ -67,11 +76,20 @@ def precision_summaries(runs) -> dict:
             for t, by_p in sorted(by.items())}
 
 
+def mean_of_present(vectors) -> list | None:
+    """The elementwise mean of the vectors that are not None (None when none is)."""
+    present = [v for v in vectors if v is not None]
+    return np.mean(present, axis=0).tolist() if present else None
+
+
 def table_header(joints) -> list[str]:
-    """The column names of a table of these summaries: pi per joint, then S and S_pi."""
-    return [f"pi, {j}" for j in joints] + ["sum v / Thr_L", "sum pi v / Thr_L"]
+    """The column names of a table of these summaries: pi per joint (free generation /
+    interaction), then S and S_pi."""
+    return [f"pi, {j} (free / interaction)" for j in joints] + ["sum v / Thr_L", "sum pi v / Thr_L"]
 
 
-def table_cells(pi_free, s: float, s_pi: float) -> list[str]:
-    """A row's cells under ``table_header``."""
-    return [f"{p:.2f}" for p in pi_free] + [f"{s:.2f}", f"{s_pi:.2f}"]
+def table_cells(pi_free, pi_interaction, s: float, s_pi: float) -> list[str]:
+    """A row's cells under ``table_header`` (``pi_interaction`` None: n/a)."""
+    inter = pi_interaction if pi_interaction is not None else [None] * len(pi_free)
+    return [f"{p:.2f} / " + ("n/a" if q is None else f"{q:.2f}") for p, q in zip(pi_free, inter)] + \
+        [f"{s:.2f}", f"{s_pi:.2f}"]

@@ -350,7 +350,8 @@ def _pf_origin(grid: dict, faults: list, labels: dict) -> list[str]:
 def _pf_estimate(results: dict, faults: list, labels: dict) -> list[str]:
     """Why, from the estimate itself: per task with free generation, per fault, the
     precision-aware rule's adaptive runs over their free-generation steps (``metrics.json``
-    ``precision``, ``analysis.precision``): each observed joint's mean pi, and the unexplained
+    ``precision``, ``analysis.precision``): each observed joint's mean pi (and over the
+    interaction steps, where the runs have them), and the unexplained
     innovation summed over the joints, unweighted and weighted by pi, over Thr_L; mean across
     models (a model's seeds averaged first). Empty where no run logged the estimate."""
     cells, joints = {}, None
@@ -365,11 +366,12 @@ def _pf_estimate(results: dict, faults: list, labels: dict) -> list[str]:
                 joints = joints or next(iter(models.values()))["joints"]
     if not cells:
         return []
-    from torobo_sim.analysis.precision import table_cells, table_header
+    from torobo_sim.analysis.precision import mean_of_present, table_cells, table_header
 
     mean = lambda ms, key: float(np.mean([m[key] for m in ms]))  # noqa: E731
     L = ["Why, from the estimate: the precision-aware rule's adaptive runs over their free-generation steps "
-         "(`analysis/precision.py`): each observed joint's mean precision pi, and the median over those steps of "
+         "(`analysis/precision.py`): each observed joint's mean precision pi (beside it, its mean over the "
+         "interaction steps, while the human pushes), and the median over the free-generation steps of "
          "the unexplained innovation v summed over the joints, unweighted (sum v) and as the weights keep it "
          "(sum pi v), over the run's Thr_L, the level below which the error the regulator reads must fall for a "
          "return to high w (a comparison of scales: v is the innovation, not that error); mean across models. "
@@ -382,7 +384,8 @@ def _pf_estimate(results: dict, faults: list, labels: dict) -> list[str]:
             ms = cells.get((task, fault))
             if ms is None:
                 continue
-            row = table_cells(np.mean([m["pi_free"] for m in ms], axis=0), mean(ms, "innovation_over_thr_low"),
+            row = table_cells(np.mean([m["pi_free"] for m in ms], axis=0),
+                              mean_of_present([m.get("pi_interaction") for m in ms]), mean(ms, "innovation_over_thr_low"),
                               mean(ms, "weighted_innovation_over_thr_low"))
             L.append("| " + " | ".join([labels.get(fault, fault), *row]) + " |")
         L.append("")
