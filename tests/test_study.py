@@ -3,6 +3,7 @@ the sweep engine and resumes, its block records its inputs, and `docs --check` l
 whose task file, model or numerics changed since its study ran (analysis.blocks)."""
 
 import hashlib
+import os
 import shutil
 from pathlib import Path
 
@@ -267,3 +268,46 @@ def test_conditions_analysed_side_by_side_give_what_each_gives_alone(tmp_path):
         study_mod.analyze_conditions(jobs, max_parallel=0)
     with pytest.raises(UserError, match="no-such.mcap"):
         study_mod.analyze_conditions([(c, [tmp_path / "no-such.mcap"], tmp_path / c) for c in ("x", "y")], max_parallel=2)
+
+
+_INTERRUPTED = """
+import sys
+from pathlib import Path
+from torobo_sim.runner.study import analyze_conditions
+root = Path(sys.argv[1])
+pairs = [a.split(":") for a in sys.argv[2:]]  # CONDITION:LOG_FOLDER
+analyze_conditions([(c, sorted((root / f).glob("*.mcap")), root / c / "analysis") for c, f in pairs], max_parallel=2)
+"""
+
+
+def test_an_interrupted_side_by_side_analysis_leaves_each_folder_whole_or_absent(tmp_path):
+    """Ctrl-C (SIGINT to the process group, as a terminal sends it) while two workers analyse:
+    the caller stops with KeyboardInterrupt, a condition that had finished keeps its whole
+    folder, the others leave no folder, and no staging folder stays behind."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from torobo_sim.analysis import synthetic
+    from conftest import STUDY
+
+    synthetic.write_experiment(tmp_path / "logs_small", models=1, tasks=(STUDY["task1"],), steps=200, seed=1)
+    synthetic.write_experiment(tmp_path / "logs_big", models=3, tasks=(STUDY["task1"],), steps=1500, seed=1)
+    conditions = {"small": "logs_small", "big": "logs_big", "c": "logs_big", "d": "logs_big"}
+    for c in conditions:
+        (tmp_path / c).mkdir()                                         # a condition's folder, as a study has
+    proc = subprocess.Popen([sys.executable, "-c", _INTERRUPTED, str(tmp_path), *(f"{c}:{f}" for c, f in conditions.items())],
+                            start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 240
+    while not (tmp_path / "small" / "analysis").exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert proc.poll() is None, proc.communicate()[1][-2000:]   # still analysing when the first folder lands
+    os.killpg(proc.pid, signal.SIGINT)
+    _out, err = proc.communicate(timeout=120)
+    assert proc.returncode != 0 and "KeyboardInterrupt" in err
+    done = [c for c in conditions if (tmp_path / c / "analysis").exists()]
+    assert "small" in done and len(done) < len(conditions)         # stopped part-way
+    for c in done:
+        assert {"metrics.json", "report.md", "figures"} <= {p.name for p in (tmp_path / c / "analysis").iterdir()}
+    assert not [p for c in conditions for p in (tmp_path / c).iterdir() if p.name != "analysis"]  # no staging left
