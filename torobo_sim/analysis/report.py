@@ -227,16 +227,15 @@ def render(result: dict, title: str = "Analysis report") -> str:
 def precision_table(precision: dict) -> list[str]:
     """The runs' sensory-precision estimate over free generation (``metrics.json`` ``precision``,
     ``analysis.precision``): per task, policy and model, each observed joint's mean pi (free
-    generation / interaction) and the
-    unexplained innovation summed over the joints, unweighted and weighted by pi, over Thr_L."""
+    generation / interaction) and the unexplained innovation summed over the joints,
+    unweighted and weighted by pi, over Thr_L."""
     from torobo_sim.analysis.precision import table_cells, table_header
 
     joints = next(m["joints"] for by_p in precision.values() for by_m in by_p.values() for m in by_m.values())
     head = ["task", "policy", "model", *table_header(joints)]
     L = ["Per task, policy and model (its seeds averaged), over the free-generation steps: each observed joint's "
          "mean precision pi (beside it, over the interaction steps), and the median unexplained innovation v "
-         "summed over the joints, unweighted and "
-         "weighted by pi, over the run's Thr_L (`analysis/precision.py`).", "",
+         "summed over the joints, unweighted and weighted by pi, over the run's Thr_L (`analysis/precision.py`).", "",
          "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for task, by_p in precision.items():
         for policy, by_m in by_p.items():

@@ -146,4 +146,5 @@ def free_low_w_origin(phase, high) -> dict | None:
             carried.append(int(up[0]) if up.size else int(b - a))
     low_free = int((free & ~high).sum())
     return {"carried": sum(carried) / n_free, "entered": (low_free - sum(carried)) / n_free,
-            "segments": int(edges.size // 2), "low_starts": len(carried), "carry_steps": float(np.mean(carried)) if carried else None}
+            "segments": int(edges.size // 2), "low_starts": len(carried),
+            "carry_steps": float(np.mean(carried)) if carried else None}

@@ -316,10 +316,11 @@ def _pf_origin(grid: dict, faults: list, labels: dict) -> list[str]:
     """Where the free-generation low-w time comes from, per task with free generation, per
     fault x rule (``samples.free_low_w_origin``, adaptive runs): the share of free-generation
     steps under low w carried over from interaction (from a free segment's first step until
-    w returns to high) and entered within free generation (%), mean [95 % CI across models];
-    the free segments opening at low w per run and the mean steps those take to return to high
-    w, mean across models. The first two add up to the grid's free-generation low-w share.
-    Empty where no run has free generation."""
+    w returns to high) and entered within free generation (%); the free segments opening at
+    low w per run, out of the run's free segments, and the mean steps those take to return to
+    high w (a segment's length where w does not return within it); each mean [95 % CI across
+    models]. The first two add up to the grid's free-generation low-w share. Empty where no run
+    has free generation."""
     rows = {}
     for (task, fault, rule), cell in grid.items():
         origins = [o for o in (v["origin"] for v in cell.values()) if o is not None]
@@ -333,7 +334,8 @@ def _pf_origin(grid: dict, faults: list, labels: dict) -> list[str]:
          "it left the regulator, carries low w over until w first returns to high; every other low-w step of "
          "free generation was entered there, with nobody touching the robot. The two shares add up to the "
          "free-generation low-w share above. Segments opening at low w are counted per run, out of "
-         "its free segments, and their steps until high w are averaged; mean [95 % CI] across models.", ""]
+         "its free segments, and their steps until high w are averaged (a segment's length where w does not "
+         "return within it); mean [95 % CI] across models.", ""]
     for task in sorted({k[0] for k in rows}):
         L += [f"**{task}**", "",
               "| sensors | rule | low w carried over from interaction (%) | low w entered in free generation (%) "
