@@ -454,7 +454,8 @@ def test_the_grids_sensitivity_section_counts_the_effects_and_the_between_check(
     md = TABLES["precision_faults"](results, study)
     row = next(line for line in md.splitlines() if line.startswith("| higher KL"))
     assert row.split("|")[2:4] == [" holds ", " reversed "]
-    assert f"| adaptive between the fixed policies (metrics) | {len(METRICS) - 1} of {len(METRICS)} |" in md
+    assert (f"| adaptive between the fixed policies (metrics) | {len(METRICS) - 1} of {len(METRICS)} "
+            "(not: pred_error: outside) |") in md                  # the one outside named
     assert "study rule 5 of 5; precision rule 4 of 5" in md   # task1 only: the 5 effects of REPRODUCTION.md
 
 

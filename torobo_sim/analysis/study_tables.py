@@ -399,7 +399,8 @@ def _pf_sensitivity(results: dict) -> list[str]:
     per task (``metrics.effect_verdict`` of the adaptive policy's paired high − low difference;
     'mixed' where the metrics of one effect disagree) and the number of metrics in which the
     adaptive policy lies between the fixed ones (``reproduction.between_verdict``: 'between',
-    both CIs excluding zero; tasks without both fixed policies: n/a)."""
+    both CIs excluding zero; the others named with their verdict; tasks without both fixed
+    policies: n/a)."""
     from torobo_sim.analysis.metrics import effect_verdict
     from torobo_sim.analysis.reproduction import EFFECTS, FIXED, between_verdict
 
@@ -417,25 +418,34 @@ def _pf_sensitivity(results: dict) -> list[str]:
                 verdicts[(task, rule, name)] = v.pop() if len(v) == 1 else "mixed"
             comp = res.get("policy_comparison", {}).get(task, {})
             if all(f"adaptive_vs_{f}" in comp for f in FIXED):
-                between[(task, rule)] = sum(
-                    between_verdict(*(comp[f"adaptive_vs_{f}"][m]["diff_adaptive_minus_other"] for f in FIXED))
-                    == "between" for m in METRICS)
+                between[(task, rule)] = {m: between_verdict(*(comp[f"adaptive_vs_{f}"][m]["diff_adaptive_minus_other"]
+                                                              for f in FIXED)) for m in METRICS}
     tasks = sorted({k[0] for k in verdicts})
     if not tasks:
         return ["Sensitivity: no ideal-sensor runs of the adaptive policy."]
     cols = [(t, r) for t in tasks for r in PRECISION_RULES]
     L = ["Sensitivity, ideal sensors: the effects of low w (adaptive policy; holds: the paired high − low CI "
          "excludes zero in the study's direction) under each rule, and in how many of the "
-         f"{len(METRICS)} metrics the adaptive policy lies between the fixed ones (both CIs excluding zero).", "",
+         f"{len(METRICS)} metrics the adaptive policy lies between the fixed ones (both CIs excluding zero; "
+         "the others named, 'between (means)' where only the means lie between, 'outside' where not even "
+         "they do).", "",
          "| effect of low w | " + " | ".join(f"{t}, {r}" for t, r in cols) + " |", "|---|" + "---|" * len(cols)]
     for name, _ms in EFFECTS:
         L.append(f"| {name} | " + " | ".join(verdicts.get((t, r, name), "n/a") for t, r in cols) + " |")
     L.append("| adaptive between the fixed policies (metrics) | " + " | ".join(
-        f"{between[(t, r)]} of {len(METRICS)}" if (t, r) in between else "n/a" for t, r in cols) + " |")
+        _between_cell(between[(t, r)]) if (t, r) in between else "n/a" for t, r in cols) + " |")
     held = {r: sum(verdicts.get((t, r, n)) == "holds" for t in tasks for n, _m in EFFECTS) for r in PRECISION_RULES}
     L += ["", "Effects that hold: " + "; ".join(f"{r} rule {held[r]} of {len(tasks) * len(EFFECTS)}"
                                                 for r in PRECISION_RULES) + "."]
     return L
+
+
+def _between_cell(verdicts: dict) -> str:
+    """The cell of one task and rule: how many metrics are 'between' (N of M), then the others
+    with their ``reproduction.between_verdict``."""
+    n = sum(v == "between" for v in verdicts.values())
+    others = [f"{m}: {v}" for m, v in verdicts.items() if v != "between"]
+    return f"{n} of {len(verdicts)}" + (f" (not: {'; '.join(others)})" if others else "")
 
 
 TABLES["precision_faults"] = precision_faults
