@@ -30,9 +30,6 @@ LABELS = {
 EXPECTED_SIGN = {"recon_error": +1, "recon_error_avg": +1, "kl_l1": -1, "kl_l2": -1,
                  "pred_error": +1, "excess_torque": +1}
 ADAPTIVE = "adaptive"
-# ``samples.free_low_w_origin``'s figures, each averaged over a model's runs (``carry_steps`` over
-# the runs that have one)
-ORIGIN_FIGURES = ("carried", "entered", "segments", "low_starts", "carry_steps")
 
 
 def run_summary(run: Run) -> dict:
@@ -83,8 +80,9 @@ def model_summary(runs: list[dict]) -> dict:
         if part != "all":
             out[part].update({f"n_{m}": sum(r[part][f"n_{m}"] for r in runs) for m in METRICS})
     out["low_w_fraction"] = {p: avg([r["low_w_fraction"][p] for r in runs]) for p in ("free", "interaction")}
+    # each of ``samples.free_low_w_origin``'s figures averaged over the runs (None-valued ones left out)
     origins = [r["low_w_free_origin"] for r in runs if r.get("low_w_free_origin") is not None]
-    out["low_w_free_origin"] = ({k: avg([o[k] for o in origins]) for k in ORIGIN_FIGURES} if origins else None)
+    out["low_w_free_origin"] = {k: avg([o[k] for o in origins]) for k in origins[0]} if origins else None
     out["human_share_interaction"] = avg([r["human_share_interaction"] for r in runs])
     return out
 
