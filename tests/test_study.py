@@ -283,7 +283,8 @@ analyze_conditions([(c, sorted((root / f).glob("*.mcap")), root / c / "analysis"
 def test_an_interrupted_side_by_side_analysis_leaves_each_folder_whole_or_absent(tmp_path):
     """Ctrl-C (SIGINT to the process group, as a terminal sends it) while two workers analyse:
     the caller stops with KeyboardInterrupt, a condition that had finished keeps its whole
-    folder, the others leave no folder, and no staging folder stays behind."""
+    folder, the others leave no folder, no condition not yet started starts (the executor's
+    extra queued job did, before), and no staging folder stays behind."""
     import signal
     import subprocess
     import sys
@@ -307,7 +308,7 @@ def test_an_interrupted_side_by_side_analysis_leaves_each_folder_whole_or_absent
     _out, err = proc.communicate(timeout=120)
     assert proc.returncode != 0 and "KeyboardInterrupt" in err
     done = [c for c in conditions if (tmp_path / c / "analysis").exists()]
-    assert "small" in done and len(done) < len(conditions)         # stopped part-way
+    assert done == ["small"]    # big and c interrupted; d, not started before Ctrl-C, never starts
     for c in done:
         assert {"metrics.json", "report.md", "figures"} <= {p.name for p in (tmp_path / c / "analysis").iterdir()}
     assert not [p for c in conditions for p in (tmp_path / c).iterdir() if p.name != "analysis"]  # no staging left

@@ -328,8 +328,9 @@ def analyze_conditions(jobs, max_parallel: int | None = None, progress: bool = F
     in the jobs' order. Up to ``max_parallel`` (default: this machine's CPUs) analyses at once,
     each in a worker process of its own (spawned: nothing of this process's state is shared);
     one job, or one CPU, runs here. A worker's error is raised here, and no job not yet started
-    starts after it. ``progress``: a bar on stderr, one tick per condition analysed."""
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    starts after it, nor after Ctrl-C (the running ones, in this process group, get it too).
+    ``progress``: a bar on stderr, one tick per condition analysed."""
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     import multiprocessing
 
     from tqdm import tqdm
@@ -347,13 +348,24 @@ def analyze_conditions(jobs, max_parallel: int | None = None, progress: bool = F
                 out[c] = analyze(logs, folder, force=True)
                 bar.update()
             return out
+        # at most ``workers`` jobs submitted at a time, each taken by an idle worker at once: the
+        # executor would otherwise queue one more, which then starts after an error or Ctrl-C
+        pending, running, out = list(reversed(jobs)), {}, {}
         with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = {c: pool.submit(analyze, logs, folder, force=True) for c, logs, folder in jobs}
+            def submit():
+                c, logs, folder = pending.pop()
+                running[pool.submit(analyze, logs, folder, force=True)] = c
             try:
-                for _f in as_completed(futures.values()):
-                    _f.result()
-                    bar.update()
-                return {c: f.result() for c, f in futures.items()}
+                while pending and len(running) < workers:
+                    submit()
+                while running:
+                    done, _ = wait(running, return_when=FIRST_COMPLETED)
+                    for f in done:
+                        out[running.pop(f)] = f.result()
+                        bar.update()
+                        if pending:
+                            submit()
+                return {c: out[c] for c, _logs, _folder in jobs}
             except BaseException:
                 pool.shutdown(wait=True, cancel_futures=True)
                 raise
