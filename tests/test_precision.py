@@ -328,6 +328,7 @@ def test_the_estimates_summary_splits_free_generation_from_interaction(monkeypat
     v = np.full((9, 4), 0.002)
     est = {"step": np.arange(9), "precision": pi, "unexplained": v}
     monkeypatch.setattr(AP, "read_precision", lambda path: est)
+
     class Meta(dict):  # a run's metadata: its fields by key, its task's regulation as an attribute
         regulation = {"thr_low": 0.004}
 
