@@ -39,8 +39,7 @@ def run_summary(run) -> dict | None:
     step, phase = np.asarray(steps["step"], np.int64), np.asarray(steps["phase"])
 
     def rows_of(name):  # the estimate's rows at the steps of this phase
-        wanted = set(step[phase == name].tolist())
-        return np.array([k for k, s in enumerate(est["step"].tolist()) if s in wanted], dtype=np.int64)
+        return np.flatnonzero(np.isin(est["step"], step[phase == name]))
 
     rows, inter = rows_of(FREE), rows_of(INTERACTION)
     if rows.size == 0:
