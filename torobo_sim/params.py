@@ -132,9 +132,10 @@ def scale_er_valued(regulation: dict, factor: float) -> dict:
 
 # ----------------------------------------------------------------------- [inference]
 
-# The fast path's float types (docs/fast_path.md, "float32"): float64 is the reference numerics
-# every shipped result was made with.
-PRECISION_NAMES = ("float64", "float32")
+# The fast path's numerics (docs/fast_path.md, "float32" and "float64 with a polynomial exp"):
+# float64 is the reference numerics every shipped result was made with; float64-fastexp is float64
+# arithmetic with exp from a vectorised polynomial instead of libm (last bits differ).
+PRECISION_NAMES = ("float64", "float32", "float64-fastexp")
 # The window's buffers (A, eps, X and the fast path's per-step states) take about 0.5 KB per
 # step of the window: MAX_WINDOW bounds them at a few MB (the study uses 100).
 MAX_WINDOW = 10_000

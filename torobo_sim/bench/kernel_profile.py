@@ -41,12 +41,12 @@ def _profiled_iterations(fw, buf, win, iterations, lr, ticks):
     for it in range(iterations):
         c0 = _ticks()
         for l in range(L):
-            K._posterior_sample_z(fw.layers[l], buf.layers[l], win.a, win.eps, T)
+            K._posterior_sample_z(fw.layers[l], buf.layers[l], win.a, win.eps, T, fw.ex)
         c1 = _ticks()
         K._state_updates(fw, buf, win)
         c2 = _ticks()
         for l in range(L):
-            K._prior(fw.layers[l], buf.layers[l], win.d0[l], T, win.t0)
+            K._prior(fw.layers[l], buf.layers[l], win.d0[l], T, win.t0, fw.ex)
         c3 = _ticks()
         for l in range(L):
             K._kl_diag_gaussians(fw.layers[l], buf.layers[l], win.a, T, buf.kl, l)

@@ -125,7 +125,7 @@ def _roofline(config, T: int, iteration_ms: dict) -> dict:
     macs = roofline.er_iteration_macs(config, T)
     out = {"cpu": roofline.cpu(), "macs_per_iteration": macs["total"]}
     for prec, ms in iteration_ms.items():
-        peak = roofline.fma_peak(PRECISIONS[prec])
+        peak = roofline.fma_peak(PRECISIONS[prec].dtype)
         out[prec] = {"peak_gflops": peak["peak_gflops"], "probe_accumulators": peak["accumulators"],
                      **roofline.efficiency(macs["total"], ms / 1e3, peak["peak_gflops"])}
     return out
@@ -172,10 +172,10 @@ def run(quick: bool = False) -> dict:
     res["eager_stepwise_ms"] = 1e3 * _median_time(eager_step, max(3, rep // 3))
     res["eager_reference_ms"] = 1e3 * _median_time(eager_ref, rep)
     for prec, key in ((FAST, "fast_ms"), ("float64", "fast_float64_ms")):  # side by side
-        res[key] = 1e3 * _median_time(fast_iters(FastWindow(m64, T, PRECISIONS[prec])), rep) / n_it
+        res[key] = 1e3 * _median_time(fast_iters(FastWindow(m64, T, *PRECISIONS[prec])), rep) / n_it
     res["ratio_float64_over_fast"] = res["fast_float64_ms"] / res["fast_ms"]
     res["roofline"] = _roofline(model.config, T, {"float64": res["fast_float64_ms"], "float32": res["fast_ms"]})
-    res["profile"] = {prec: kernel_profile.profile(FastWindow(m64, T, PRECISIONS[prec]), a, eps, x, st,
+    res["profile"] = {prec: kernel_profile.profile(FastWindow(m64, T, *PRECISIONS[prec]), a, eps, x, st,
                                                    repeats=3 if quick else 11)
                       for prec in ("float64", "float32")}
     res["ratio_stepwise_over_fast"] = res["eager_stepwise_ms"] / res["fast_ms"]

@@ -65,6 +65,20 @@ def _padded(M: np.ndarray) -> np.ndarray:
 
 
 
+class LibmExp(NamedTuple):
+    """The kernels' exp is libm's ``exp`` in float64: the reference numerics."""
+
+
+class PolyExp(NamedTuple):
+    """The kernels' exp is ``_exp64`` in float64: a polynomial whose loops vectorise."""
+
+
+# The exp a ``Weights`` carries (its ``ex``). Two classes, so that numba compiles one
+# specialisation of every kernel for each: the choice costs nothing at run time, and the
+# reference's machine code is the code it was before the choice existed.
+LIBM, POLY = LibmExp(), PolyExp()
+
+
 class Layer(NamedTuple):
     """One layer's frozen weights in the fast path's layout (float64 or float32, contiguous)."""
 
@@ -89,10 +103,13 @@ class Weights(NamedTuple):
     Wop: np.ndarray  # Wo, its columns padded to a multiple of PAD
     WoT: np.ndarray
     bo: np.ndarray   # (O,)
+    ex: object       # which exp the float64 kernels call: LIBM (the reference) or POLY (``_exp64``)
 
     @classmethod
-    def from_model(cls, model, dtype=np.float64, compact: bool = False) -> "Weights":
-        """The model's weights for kernels computing in ``dtype``. ``compact``: where ``dtype`` is
+    def from_model(cls, model, dtype=np.float64, compact: bool = False, fast_exp: bool = False) -> "Weights":
+        """The model's weights for kernels computing in ``dtype``. ``fast_exp``: float64 kernels
+        take exp from ``_exp64`` instead of libm (``precision = "float64-fastexp"``; float32 has
+        its own exp either way). ``compact``: where ``dtype`` is
         float64 and every weight is a float32 value (the shipped models are trained and saved in
         float32), the weight matrices are stored in float32 (biases and tau stay in ``dtype``).
         The kernels widen each element to float64 as they read it, which is exact, so every result
@@ -114,12 +131,18 @@ class Weights(NamedTuple):
                                 dtype(c.taus[l]), a0, e0))
             a0, e0 = a0 + 2 * Z, e0 + Z
         Wo = n(model.w_out.weight, storage)
-        return cls(tuple(layers), Wo, _padded(Wo), np.ascontiguousarray(Wo.T), n(model.w_out.bias))
+        return cls(tuple(layers), Wo, _padded(Wo), np.ascontiguousarray(Wo.T), n(model.w_out.bias),
+                   POLY if fast_exp else LIBM)
 
     @property
     def dtype(self):
         """The kernels' arithmetic type."""
         return self.bo.dtype.type
+
+    @property
+    def fast_exp(self) -> bool:
+        """Whether the float64 kernels call ``_exp64`` (True) or libm's exp (False)."""
+        return isinstance(self.ex, PolyExp)
 
     @property
     def storage(self):
@@ -253,32 +276,95 @@ def _exp32(x):
     return p * _f32_from_bits(np.int32((np.int32(n) + np.int32(127)) << np.int32(23)))
 
 
-def _exp(x):
-    """exp in x's precision: libm for float64 (the reference numerics), ``_exp32`` for float32."""
+@intrinsic
+def _f64_from_bits(typingctx, n):
+    """The float64 whose IEEE bits are the int64 ``n`` (an LLVM bitcast, which vectorises)."""
+    if n != types.int64:
+        return None
+
+    def codegen(context, builder, sig, args):
+        return builder.bitcast(args[0], llvm_ir.DoubleType())
+    return types.float64(types.int64), codegen
+
+
+@intrinsic
+def _bits_of_f64(typingctx, x):
+    """The IEEE bits of the float64 ``x`` as an int64 (an LLVM bitcast, which vectorises)."""
+    if x != types.float64:
+        return None
+
+    def codegen(context, builder, sig, args):
+        return builder.bitcast(args[0], llvm_ir.IntType(64))
+    return types.int64(types.float64), codegen
+
+
+_LOG2E_64, _LN2_HI_64, _LN2_LO_64 = 1.4426950408889634, 6.93147180369123816490e-01, 1.90821492927058770002e-10
+_SHIFTER = 6755399441055744.0  # 1.5 * 2^52: adding it rounds to an integer held in the low mantissa bits
+_SHIFTER_BITS = np.int64(np.array([_SHIFTER]).view(np.int64)[0])
+_EXP64_LO, _EXP64_HI = -708.0, 709.0
+_C = tuple(1.0 / math.factorial(k) for k in range(14))
+
+
+@nb.njit(**INLINE)
+def _exp64(x):
+    """exp(x) in float64 without a libm call, so that loops over it vectorise (``precision =
+    "float64-fastexp"``):
+
+        exp(x) = 2^n exp(r),  n = round(x log2 e),  r = x - n ln 2   (ln 2 in two parts, Cody-Waite)
+
+    exp(r) by its Taylor series to r^13 (|r| <= ln2 / 2: truncation < 5e-18 relative) in
+    Estrin's scheme (pairs, then r^2, r^4, r^8: four dependent steps, where Horner's takes
+    thirteen); n by the 1.5 * 2^52 shift, so that no float-to-integer conversion is needed; 2^n
+    built from its exponent bits. x is clamped to [-708, 709] (2^n stays a normal number): below
+    it libm's exp is subnormal or 0 and this is exp(-708) (~3e-308), above it libm's overflows
+    to inf and this is exp(709) (~8e307); tanh and sigma are the same either way. Against libm's
+    exp it is within 2 float64 ulps (``tests/test_pvrnn_fast.py`` checks it on a million points),
+    and it is not bit for bit libm's: a different numerics from the reference."""
+    x = min(max(x, _EXP64_LO), _EXP64_HI)
+    t = x * _LOG2E_64 + _SHIFTER
+    n = t - _SHIFTER
+    k = _bits_of_f64(t) - _SHIFTER_BITS
+    r = (x - n * _LN2_HI_64) - n * _LN2_LO_64
+    c = _C
+    r2 = r * r
+    r4 = r2 * r2
+    q0 = (c[0] + c[1] * r) + r2 * (c[2] + c[3] * r)
+    q1 = (c[4] + c[5] * r) + r2 * (c[6] + c[7] * r)
+    q2 = (c[8] + c[9] * r) + r2 * (c[10] + c[11] * r)
+    q3 = c[12] + c[13] * r
+    p = (q0 + r4 * q1) + (r4 * r4) * (q2 + r4 * q3)
+    return p * _f64_from_bits((k + np.int64(1023)) << np.int64(52))
+
+
+def _exp(x, ex):
+    """exp in x's precision: for float64 libm's (``ex`` LIBM, the reference numerics) or
+    ``_exp64`` (``ex`` POLY); ``_exp32`` for float32 whatever ``ex``."""
     return math.exp(x)
 
 
 @overload(_exp, inline="always")
-def _exp_impl(x):
+def _exp_impl(x, ex):
     if x == types.float32:
-        return lambda x: _exp32(x)
-    return lambda x: math.exp(x)
+        return lambda x, ex: _exp32(x)
+    if isinstance(ex, types.BaseNamedTuple) and ex.instance_class is PolyExp:
+        return lambda x, ex: _exp64(x)
+    return lambda x, ex: math.exp(x)
 
 
 @nb.njit(**INLINE)
-def _tanh(x, one):
+def _tanh(x, one, ex):
     """tanh(x) = 1 - 2 / (1 + exp(2x)): one exp (~3x cheaper than libm tanh), exact to ~1e-16
     absolute in float64 (~1e-7 in float32), saturates correctly (exp -> inf gives 1, -> 0 gives -1).
-    ``one`` is 1 in x's type."""
+    ``one`` is 1 in x's type; ``ex`` which exp (``_exp``)."""
     two = one + one
-    return one - two / (one + _exp(two * x))
+    return one - two / (one + _exp(two * x, ex))
 
 
 @nb.njit(**INLINE)
-def _tanh_row(h, d, n, one):
+def _tanh_row(h, d, n, one, ex):
     """d[:n] = tanh(h[:n]) (one loop of its own, so that it vectorises where exp does)."""
     for i in range(n):
-        d[i] = _tanh(h[i], one)
+        d[i] = _tanh(h[i], one, ex)
 
 
 @nb.njit(**INLINE)
@@ -306,14 +392,14 @@ def _acc_mat_T(M, vT, outT, n_in, n_out, c0, T):
 
 
 @nb.njit(**INLINE)
-def _posterior_sample_z(lw, lb, a, eps, T):
+def _posterior_sample_z(lw, lb, a, eps, T, ex):
     """model.posterior and model.sample_z of one layer for steps 0..T-1:
     mu_q = tanh(A_mu),  sigma_q = exp(A_sigma),  z = mu_q + sigma_q eps."""
     Z = lb.z.shape[1]; a0 = lw.a0; e0 = lw.e0
     po = lb.po; z = lb.z; one = z.dtype.type(1.0)
     for t in range(T):
         for i in range(Z):
-            mq = _tanh(a[t, a0 + i], one); sq = _exp(a[t, a0 + Z + i])
+            mq = _tanh(a[t, a0 + i], one, ex); sq = _exp(a[t, a0 + Z + i], ex)
             po[t, i] = mq; po[t, Z + i] = sq
             z[t, i] = mq + sq * eps[t, e0 + i]
 
@@ -333,7 +419,7 @@ def _state_updates(fw, buf, win):
     D1p = W1T.shape[1]; D2p = W2T.shape[1]
     u1 = np.zeros(D1p, b1.dtype); u2 = np.zeros(D2p, b1.dtype)  # the padding stays 0
     in1 = np.empty(D1 + Z1 + D2, b1.dtype); in2 = np.empty(D2 + Z2 + D1, b1.dtype)
-    one = b1.dtype.type(1.0)
+    one = b1.dtype.type(1.0); ex = fw.ex
     c1 = one - one / tau1; c2 = one - one / tau2
     for t in range(win.T):
         if t == 0:
@@ -359,12 +445,12 @@ def _state_updates(fw, buf, win):
             h1[t, i] = c1 * hp1[i] + u1[i] / tau1
         for i in range(D2):
             h2[t, i] = c2 * hp2[i] + u2[i] / tau2
-        _tanh_row(h1[t], d1[t], D1p, one)  # the padding: tanh(0) = 0
-        _tanh_row(h2[t], d2[t], D2p, one)
+        _tanh_row(h1[t], d1[t], D1p, one, ex)  # the padding: tanh(0) = 0
+        _tanh_row(h2[t], d2[t], D2p, one, ex)
 
 
 @nb.njit(**INLINE)
-def _prior(lw, lb, d_before, T, unit_first):
+def _prior(lw, lb, d_before, T, unit_first, ex):
     """model.prior of one layer for steps 0..T-1, each from the previous step's d (``d_before``
     at step 0):  mu_p = tanh(W d^l_{t-1} + b),  sigma_p = exp(W' d^l_{t-1} + b');  N(0, 1) at
     step 0 when ``unit_first`` (the true t = 0). Fills pr = [mu_p | sigma_p], lsp = log sigma_p,
@@ -381,11 +467,11 @@ def _prior(lw, lb, d_before, T, unit_first):
             prT[i, t] = p[i]
     _acc_mat_T(PT, dT, prT, D, 2 * Z, 0, T)
     for i in range(Z):
-        _tanh_row(prT[i], prT[i], T, one)
+        _tanh_row(prT[i], prT[i], T, one, ex)
     for t in range(T):
         for i in range(Z):
             lsp[t, i] = prT[Z + i, t]
-            pr[t, i] = prT[i, t]; pr[t, Z + i] = _exp(prT[Z + i, t])
+            pr[t, i] = prT[i, t]; pr[t, Z + i] = _exp(prT[Z + i, t], ex)
     if unit_first:
         for i in range(Z):
             pr[0, i] = zero; pr[0, Z + i] = one; lsp[0, i] = zero
@@ -421,7 +507,7 @@ def _output_reconstruction(fw, dT, x, T, yT, xb, rec, pw, recw):
             yT[i, t] = bo[i]
     _acc_mat_T(WoT, dT, yT, D1, O, 1, T)
     for i in range(O):
-        _tanh_row(yT[i], yT[i], T, one)
+        _tanh_row(yT[i], yT[i], T, one, fw.ex)
     for t in range(T):
         r = zero; rw = zero
         for i in range(O):
@@ -451,10 +537,10 @@ def _forward(fw, buf, win):
     fills the buffers and returns F."""
     T = win.T
     for l in range(len(fw.layers)):
-        _posterior_sample_z(fw.layers[l], buf.layers[l], win.a, win.eps, T)
+        _posterior_sample_z(fw.layers[l], buf.layers[l], win.a, win.eps, T, fw.ex)
     _state_updates(fw, buf, win)
     for l in range(len(fw.layers)):
-        _prior(fw.layers[l], buf.layers[l], win.d0[l], T, win.t0)
+        _prior(fw.layers[l], buf.layers[l], win.d0[l], T, win.t0, fw.ex)
         _kl_diag_gaussians(fw.layers[l], buf.layers[l], win.a, T, buf.kl, l)
     _output_reconstruction(fw, buf.layers[0].dT, win.x, T, buf.yT, buf.xb, buf.rec, win.pw, buf.recw)
     return _free_energy(buf.recw, buf.kl, win.w, T)
@@ -638,14 +724,14 @@ def _optimise(fw, buf, win, iterations, lr):
 class FastWindow:
     """The fast path for one model: loss, gradient and ER optimisation over a window."""
 
-    def __init__(self, model, T_max: int = 100, dtype=np.float64):
-        self.fw = Weights.from_model(model, dtype, compact=True)
+    def __init__(self, model, T_max: int = 100, dtype=np.float64, fast_exp: bool = False):
+        self.fw = Weights.from_model(model, dtype, compact=True, fast_exp=fast_exp)
         self.buf = Buffers.allocate(self.fw, T_max)
         self.T_max = T_max
 
     def load_model(self, model) -> None:
         """New weights (of the same configuration) from ``model``, from the next call on."""
-        self.fw = Weights.from_model(model, self.fw.dtype, compact=True)
+        self.fw = Weights.from_model(model, self.fw.dtype, compact=True, fast_exp=self.fw.fast_exp)
 
     def window(self, a, eps, x, state0, t0, w, pw=None) -> Window:
         """``pw``: the joint precisions weighting F's reconstruction term (None: the study's F)."""

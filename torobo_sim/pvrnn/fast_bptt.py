@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from torobo_sim import kernel_cache
-from torobo_sim.pvrnn.fast import _tanh
+from torobo_sim.pvrnn.fast import LIBM, _tanh
 
 NJ = dict(cache=True, fastmath=False, nogil=True, boundscheck=False, error_model="numpy")
 
@@ -49,7 +49,7 @@ def _recurrence_forward(zin, Wt, leak, h0, d0, H, Dall):
             for i in range(D):
                 h[i] = u[i] + leak[i] * hp[i]
             for i in range(D):
-                d[i] = _tanh(h[i], one)
+                d[i] = _tanh(h[i], one, LIBM)
             hp = h; dp = d
 
 

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -38,11 +39,21 @@ from torobo_sim.errors import UserError
 from torobo_sim.params import PRECISION_NAMES, InferenceParams
 from torobo_sim.pvrnn.model import State, free_energy, reconstruction_error
 
-# The fast path's float types (docs/fast_path.md, "float32"), by the names of
-# ``InferenceParams.precision``: float64 is the reference numerics every shipped result was
-# made with; float32 is about 1.7x faster per ER iteration and agrees within the tolerances
-# stated there.
-PRECISIONS = dict(zip(PRECISION_NAMES, (np.float64, np.float32)))
+
+
+class Numerics(NamedTuple):
+    """What a name of ``InferenceParams.precision`` makes the fast path compute: the kernels'
+    float type, and whether float64 takes exp from the polynomial ``fast._exp64`` (not libm)."""
+
+    dtype: type
+    fast_exp: bool = False
+
+
+# The fast path's numerics (docs/fast_path.md, "float32" and "float64 with a polynomial exp"), by
+# the names of ``InferenceParams.precision``: float64 is the reference numerics every shipped
+# result was made with; float32 and float64-fastexp are faster and agree with it within the
+# tolerances stated there (against autograd), their whole runs judged by the agreement rule.
+PRECISIONS = dict(zip(PRECISION_NAMES, (Numerics(np.float64), Numerics(np.float32), Numerics(np.float64, True))))
 A_MU_CLIP = 0.999999
 
 
@@ -123,7 +134,7 @@ class ErrorRegression:
         from torobo_sim.pvrnn.fast import FastWindow, Weights
 
         self.fw = Weights.from_model(self.model)
-        self.fast = FastWindow(self.model, window, PRECISIONS[precision]) if backend == "fast" else None
+        self.fast = FastWindow(self.model, window, *PRECISIONS[precision]) if backend == "fast" else None
         self.precision = precision
         c = self.model.config
         self.Z1, self.Z2 = c.z_sizes
