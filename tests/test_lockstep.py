@@ -42,7 +42,25 @@ def test_batched_kernel_equals_each_problem_alone(t0, dtype):
         assert np.array_equal(fw.buf.xb, batch[b].buf.xb) and np.array_equal(fw.buf.rec0, batch[b].buf.rec0)
 
 
-@pytest.mark.parametrize("precision", ["float64", "float32"])
+def test_a_batch_of_both_float64_exps_equals_each_problem_alone():
+    """Windows with libm's exp and with the polynomial's (two kernel specialisations) in one
+    batch: each problem gets its own exp's result, as alone."""
+    m = load_model(MODELS[0])[0].double()
+    rng = np.random.default_rng(6)
+    probs = [_problem(rng) + [False, (1.0, 1.0)] for _ in range(2)]
+    batch = [FastWindow(m, 40), FastWindow(m, 40, fast_exp=True)]
+    a_batch = [p[0].copy() for p in probs]
+    F = optimise_batch(batch, [(a, *p[1:]) for a, p in zip(a_batch, probs)], 5, [0.03, 0.03])
+    for b, fast_exp in enumerate((False, True)):
+        a = probs[b][0].copy()
+        assert tuple(FastWindow(m, 40, fast_exp=fast_exp).optimise(a, *probs[b][1:], 5, 0.03)) == tuple(F[b])
+        assert np.array_equal(a, a_batch[b])
+    a = probs[1][0].copy()
+    FastWindow(m, 40).optimise(a, *probs[1][1:], 5, 0.03)
+    assert not np.array_equal(a, a_batch[1])  # the second really ran the polynomial exp
+
+
+@pytest.mark.parametrize("precision", ["float64", "float32", "float64-fastexp"])
 def test_batched_er_equals_each_er_alone(precision):
     obs = render_cycles(sample_pfsm(4, np.random.default_rng(2)))
     make = lambda: [make_er(load_model(p)[0], window=20, iterations=3, seed=k, precision=precision)  # noqa: E731

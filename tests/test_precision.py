@@ -113,21 +113,24 @@ def _window(seed, T=40):
 
 
 PW = np.array([1.0, 0.05, 0.7, 0.3])
-# Tolerances (as tests/test_pvrnn_fast.py's unweighted ones): float64 loss rel 1e-10, gradient
-# rtol 1e-8 / atol 1e-10; float32 loss rel 1e-5, gradient 1e-4 of its largest magnitude and in norm.
+# Tolerances (as tests/test_pvrnn_fast.py's unweighted ones): float64 (libm's exp or the
+# polynomial's) loss rel 1e-10, gradient rtol 1e-8 / atol 1e-10; float32 loss rel 1e-5, gradient
+# 1e-4 of its largest magnitude and in norm.
 
 
 @pytest.mark.parametrize("which", ["random", "shipped"])
 def test_weighted_er_objective_agrees_with_autograd_in_the_fast_path(which):
     model = (init_weights(PVRNN(), 7) if which == "random" else load_model(SHIPPED)[0]).double()
     fast, fast32 = FastWindow(model, 40), FastWindow(model, 40, np.float32)
+    fastexp = FastWindow(model, 40, fast_exp=True)  # precision = "float64-fastexp": float64's tolerances
     a, eps, x, st = _window(4)
     for t0 in (True, False):
         for w in ((1.0, 1.0), (0.01, 0.3)):
             F2, g2 = reference_loss_and_grad(model, a, eps, x, st, t0, w, PW)
-            F1, g1 = fast.loss_and_grad(a, eps, x, st, t0, w, PW)
-            assert F1 == pytest.approx(F2, rel=1e-10, abs=1e-10)
-            np.testing.assert_allclose(g1, g2, rtol=1e-8, atol=1e-10)
+            for f64 in (fast, fastexp):
+                F1, g1 = f64.loss_and_grad(a, eps, x, st, t0, w, PW)
+                assert F1 == pytest.approx(F2, rel=1e-10, abs=1e-10)
+                np.testing.assert_allclose(g1, g2, rtol=1e-8, atol=1e-10)
             F3, g3 = fast32.loss_and_grad(a, eps, x, st, t0, w, PW)
             assert abs(F3 / F2 - 1) <= 1e-5
             assert np.abs(g3 - g2).max() <= 1e-4 * np.abs(g2).max()

@@ -31,9 +31,11 @@ def _window(seed, T=40, scale=0.5):
     return a, eps, x, st
 
 
-def _check(model, seed):
+def _check(model, seed, fast_exp=False):
+    """The float64 fast path (libm's exp, or ``_exp64`` where ``fast_exp``) against autograd,
+    to the same tolerances: loss rel 1e-10, gradient rtol 1e-8 / atol 1e-10."""
     m = model.double()
-    fast = FastWindow(m, 40)
+    fast = FastWindow(m, 40, fast_exp=fast_exp)
     a, eps, x, st = _window(seed)
     for t0 in (True, False):
         for w in ((1.0, 1.0), (0.01, 0.3)):
@@ -44,19 +46,51 @@ def _check(model, seed):
             assert np.abs(g2).max() > 1e-3  # the check is not vacuous
 
 
-def test_fast_matches_reference_random_weights():
-    _check(init_weights(PVRNN(), 7), 0)
+@pytest.mark.parametrize("fast_exp", [False, True])
+def test_fast_matches_reference_random_weights(fast_exp):
+    _check(init_weights(PVRNN(), 7), 0, fast_exp)
     # larger weights: saturating tanh, large KL
     m = init_weights(PVRNN(), 8)
     with torch.no_grad():
         for p in m.parameters():
             p.mul_(3.0)
-    _check(m, 1)
+    _check(m, 1, fast_exp)
 
 
-def test_fast_matches_reference_shipped_model():
+@pytest.mark.parametrize("fast_exp", [False, True])
+def test_fast_matches_reference_shipped_model(fast_exp):
     model, _ = load_model(SHIPPED)
-    _check(model, 2)
+    _check(model, 2, fast_exp)
+
+
+def test_polynomial_exp_is_within_two_ulps_of_libm():
+    """``_exp64`` (precision = "float64-fastexp") against libm's exp on a million points over its
+    range, [-708, 709], and at its edges (docs/fast_path.md, "float64 with a polynomial exp")."""
+    import math
+
+    import numba as nb
+
+    from torobo_sim.pvrnn.fast import _exp64
+
+    @nb.njit(error_model="numpy")
+    def both(x, poly, libm):
+        for i in range(x.size):
+            poly[i] = _exp64(x[i])
+            libm[i] = math.exp(x[i])
+
+    rng = np.random.default_rng(0)
+    x = np.concatenate([rng.uniform(-708.0, 709.0, 300_000), rng.uniform(-20.0, 20.0, 400_000),
+                        np.linspace(-0.35, 0.35, 300_001), [-708.0, 709.0, 0.0, -0.0]])
+    poly, libm = np.empty_like(x), np.empty_like(x)
+    both(x, poly, libm)
+    ulps = np.abs(poly - libm) / np.spacing(libm)
+    assert ulps.max() <= 2.0
+    assert 0.1 < (poly != libm).mean() < 0.9  # a numerics of its own, not libm's bits
+    edge = np.array([-708.0, -np.inf, -800.0, 709.0, np.inf, 800.0, np.nan])
+    out, _ = np.empty_like(edge), np.empty_like(edge)
+    both(edge, out, _)
+    assert np.all(out[1:3] == out[0]) and np.all(out[4:6] == out[3])  # clamped to the range's ends
+    assert np.isnan(out[6])
 
 
 # float32 against float64 autograd (docs/fast_path.md, "float32"): relative loss, and gradient
@@ -111,6 +145,17 @@ def test_float32_er_follows_float64_er_and_hands_on_float64():
     np.testing.assert_allclose(r32.prediction, r64.prediction, atol=2e-2)
     assert r32.free_energy_after == pytest.approx(r64.free_energy_after, rel=2e-2)
     assert not np.array_equal(r32.d_l1, r64.d_l1)
+
+
+def test_fastexp_er_follows_float64_er_closely_and_is_not_it():
+    """float64-fastexp ER against the reference's for 20 steps: exp's last bits differ, so the
+    two are close (far closer than float32's) and not equal."""
+    res = _side_by_side({"precision": "float64-fastexp"}, {"precision": "float64"})
+    np.testing.assert_allclose(res[0][0].prediction, res[0][1].prediction, atol=1e-12)
+    rf, r64 = res[-1]
+    np.testing.assert_allclose(rf.prediction, r64.prediction, atol=1e-6)
+    assert rf.free_energy_after == pytest.approx(r64.free_energy_after, rel=1e-6)
+    assert not np.array_equal(rf.d_l1, r64.d_l1)
 
 
 def test_fast_gradient_is_a_gradient():

@@ -106,7 +106,30 @@ def test_the_side_by_side_block_bounds_the_episode_by_the_roofline(tmp_path):
     assert "The 4x target lies within the at-peak bound." in text  # 4 < 5.71
     data["kernel"]["peak_gflops"] = {"float64": 5.0, "float32": 10.0}  # ER at peak: 10 and 5 ms: 1.54x, 2.5x
     (tmp_path / "kernel.json").write_text(json.dumps(data))
-    assert "above the at-peak bound in both precisions" in docgen.render("kernel-side-by-side", tmp_path)
+    assert "above the at-peak bound in every precision" in docgen.render("kernel-side-by-side", tmp_path)
+
+
+def test_a_precision_the_earlier_tree_lacks_is_against_float64_of_this_tree(tmp_path):
+    """float64-fastexp has no before (the earlier tree has no such setting): its iteration is
+    compared with this tree's float64, against the float64 peak (``peak_dtype``)."""
+    data = _kernel_json({"float64": 0.40, "float32": 0.20}, {"float64": 0.30, "float32": 0.25},
+                        {"float64": 5.0, "float32": 8.0}, {"float64": 10.0, "float32": 21.0})
+    k = data["kernel"]
+    k["peak_dtype"] = {"float64": "float64", "float32": "float32", "float64-fastexp": "float64"}
+    a = k["after"]
+    a["iteration_ms"]["float64-fastexp"] = 0.24
+    a["fraction_of_peak"]["float64-fastexp"] = 3.624 / 0.24 / 50.0
+    a["episode_x_real_time"]["float64-fastexp"] = 12.0
+    a["episode_ms_per_step"]["float64-fastexp"] = 100.0 / 12.0
+    a["episode_outside_er_ms_per_step"]["float64-fastexp"] = 3.0
+    k["ratio"]["episode_after_over_before_float64"]["float64-fastexp"] = 12.0 / 5.0
+    k["ratio"]["iteration_float64_over"] = {p: 0.30 / ms for p, ms in a["iteration_ms"].items()}
+    (tmp_path / "kernel.json").write_text(json.dumps(data))
+    text = docgen.render("kernel-side-by-side", tmp_path)
+    rows = {line.split(" | ")[0].strip("| "): line.split(" | ") for line in text.splitlines() if line.startswith("| ")}
+    row = rows["ER iteration, float64-fastexp"]
+    assert row[1] == "-" and row[2] == "0.24 ms (30.2 %)" and row[3] == "1.25x faster than float64 after"
+    assert rows["Task 1 episode, float64-fastexp (x real time)"][1:4] == ["-", "12.0", "2.40x the float64 before"]
 
 
 def test_a_revision_that_git_does_not_know_is_one_line(tmp_path):

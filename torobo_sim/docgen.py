@@ -256,31 +256,37 @@ def kernel_side_by_side(bench_dir: Path = BENCH_DIR) -> str:
             + ", ".join(f"{p} {_num(k['peak_gflops'][p])} GFLOP/s" for p in ("float64", "float32"))
             + f"; the episode is {k['episode_steps']:,} Task 1 steps.\n\n")
     met = lambda ok: "met" if ok else "not met"  # noqa: E731
+    precs = list(a["iteration_ms"])  # this tree's precisions; the earlier tree may lack some ("-")
+    dtype_of = lambda p: k.get("peak_dtype", {}).get(p, p)  # noqa: E731 - the float type whose peak p is measured against
+    before_ms = lambda p: (f"{_num(b['iteration_ms'][p])} ms ({100 * b['fraction_of_peak'][p]:.1f} %)"  # noqa: E731
+                           if p in b["iteration_ms"] else "-")
     rows = []
-    for p in ("float64", "float32"):
-        fb, fa = b["fraction_of_peak"][p], a["fraction_of_peak"][p]
-        rows.append((f"ER iteration, {p}", f"{_num(b['iteration_ms'][p])} ms ({100 * fb:.1f} %)",
-                     f"{_num(a['iteration_ms'][p])} ms ({100 * fa:.1f} %)",
-                     f"{k['ratio']['iteration_before_over_after'][p]:.2f}x faster",
+    for p in precs:
+        fa = a["fraction_of_peak"][p]
+        vs = (f"{k['ratio']['iteration_before_over_after'][p]:.2f}x faster" if p in b["iteration_ms"]
+              else f"{k['ratio']['iteration_float64_over'][p]:.2f}x faster than float64 after")
+        rows.append((f"ER iteration, {p}", before_ms(p), f"{_num(a['iteration_ms'][p])} ms ({100 * fa:.1f} %)", vs,
                      f">= {100 * goal['fraction_of_peak']:.0f} % of peak: {met(fa >= goal['fraction_of_peak'])}"))
-    for p in ("float64", "float32"):
+    for p in precs:
         r = k["ratio"]["episode_after_over_before_float64"][p]
-        rows.append((f"Task 1 episode, {p} (x real time)", _num(b["episode_x_real_time"][p]),
+        rows.append((f"Task 1 episode, {p} (x real time)",
+                     _num(b["episode_x_real_time"][p]) if p in b["episode_x_real_time"] else "-",
                      _num(a["episode_x_real_time"][p]), f"{r:.2f}x the float64 before",
                      f">= {goal['episode_ratio']:g}x: {met(r >= goal['episode_ratio'])}"))
-    for p in ("float64", "float32"):
-        rows.append((f"Task 1 episode, {p}: ms per step outside ER", _num(b["episode_outside_er_ms_per_step"][p]),
+    for p in precs:
+        rows.append((f"Task 1 episode, {p}: ms per step outside ER",
+                     _num(b["episode_outside_er_ms_per_step"][p]) if p in b["episode_outside_er_ms_per_step"] else "-",
                      _num(a["episode_outside_er_ms_per_step"][p]), "-", "-"))
     need = b["episode_ms_per_step"]["float64"] / goal["episode_ratio"]
     foot = (f"\nThe episode target asks for at most {_num(need)} ms per network step (the earlier float64 step, "
             f"{_num(b['episode_ms_per_step']['float64'])} ms, over {goal['episode_ratio']:g}); outside ER this "
-            f"tree's steps take {_num(a['episode_outside_er_ms_per_step']['float64'])} ms (float64) and "
-            f"{_num(a['episode_outside_er_ms_per_step']['float32'])} ms (float32).")
+            f"tree's steps take " + " and ".join(f"{_num(a['episode_outside_er_ms_per_step'][p])} ms ({p})" for p in precs)
+            + ".")
     er = k.get("episode_er")
     if er:  # the roofline's bound on the episode (kernel.json from before this field: no bound)
         caps = {p: episode_bound(b["episode_ms_per_step"]["float64"], a["episode_outside_er_ms_per_step"][p],
-                                 er["iterations_per_step"], er["macs_per_iteration"], k["peak_gflops"][p])
-                for p in ("float64", "float32")}
+                                 er["iterations_per_step"], er["macs_per_iteration"], k["peak_gflops"][dtype_of(p)])
+                for p in precs}
         foot += (f" Its ER step is {er['iterations_per_step']} iterations on a {er['window']}-step window "
                  f"({er['macs_per_iteration']:,} multiply-adds each). Even at the probed peak, with this tree's "
                  "time outside ER, the episode could run at most "
@@ -289,7 +295,7 @@ def kernel_side_by_side(bench_dir: Path = BENCH_DIR) -> str:
                  + " and ".join(f"{caps[p]['er_free']:.2f}x ({p})" for p in caps) + ".")
         best = max(c["at_peak"] for c in caps.values())
         foot += (f" The {goal['episode_ratio']:g}x target lies "
-                 + ("above the at-peak bound in both precisions: no ER kernel alone can reach it."
+                 + ("above the at-peak bound in every precision: no ER kernel alone can reach it."
                     if goal["episode_ratio"] > best else "within the at-peak bound."))
     return head + _table(("figure", "before", "after", "after against before", "target"), rows) + foot + "\n"
 
@@ -315,13 +321,15 @@ def pvrnn_profile(bench_dir: Path = BENCH_DIR) -> str:
         raise UserError(f"{bench_dir / 'pvrnn.json'}: no 'roofline' and 'profile' (made by an older pvrnn benchmark: "
                         "run it again into this file)")
     ms = {"float64": data["fast_float64_ms"], "float32": data["fast_ms"]}
+    if "fast_float64_fastexp_ms" in data:  # pvrnn.json from before float64-fastexp: two rows
+        ms["float64-fastexp"] = data["fast_float64_fastexp_ms"]
     cpu = roof["cpu"]
     head = (f"From [`docs/benchmarks/pvrnn.json`](benchmarks/pvrnn.json): {_cell(cpu['model'])}, SIMD "
             f"{_cell(cpu['simd_flags'] or '-')}, numba {cpu['numba']} compiling for `{cpu['numba_target']}`; one "
             f"iteration is {roof['macs_per_iteration']:,} multiply-adds (forward and backward, counted from the "
             "model's sizes).\n\n")
     rows = [(p, _num(ms[p]), _num(roof[p]["gflops"]), _num(roof[p]["peak_gflops"]),
-             f"{100 * roof[p]['fraction_of_peak']:.1f} %") for p in ("float64", "float32")]
+             f"{100 * roof[p]['fraction_of_peak']:.1f} %") for p in ms]
     t1 = _table(("precision", "ms / iteration", "GFLOP/s", "probed peak GFLOP/s", "of the peak"), rows)
     blocks = list(prof["float64"]["blocks"])
     rows = [(b, *(f"{100 * prof[p]['blocks'][b]:.1f} % ({1e3 * ms[p] * prof[p]['blocks'][b]:.0f} us)"

@@ -67,6 +67,7 @@ def run(quick: bool = False, before: str = BEFORE) -> dict:
     from torobo_sim.env.task import default_task
     from torobo_sim.paths import ROOT
     from torobo_sim.pvrnn.checkpoint import load_model
+    from torobo_sim.pvrnn.inference import PRECISIONS
     from torobo_sim.robot.model import NETWORK_DT
 
     rounds, steps, reps = (2, 200, 3) if quick else (ROUNDS, EPISODE_STEPS, 7)
@@ -76,7 +77,7 @@ def run(quick: bool = False, before: str = BEFORE) -> dict:
     inference = task.inference
     episode_macs = roofline.er_iteration_macs(config, inference.window)["total"]
     figures = {"before": [], "after": []}
-    peaks = {"float64": [], "float32": []}
+    peaks = {"float64": [], "float32": []}  # by float type: a precision's peak is its dtype's
     with tempfile.TemporaryDirectory() as tmp:
         trees = {"before": export(before, Path(tmp) / "before"), "after": ROOT}
         for k in range(rounds + 1):
@@ -85,21 +86,22 @@ def run(quick: bool = False, before: str = BEFORE) -> dict:
                 if k:
                     figures[side].append(res)
             if k:
-                for prec in peaks:
-                    peaks[prec].append(roofline.fma_peak(getattr(np, prec))["peak_gflops"])
+                for dt in peaks:
+                    peaks[dt].append(roofline.fma_peak(getattr(np, dt))["peak_gflops"])
             print(f"  round {k}/{rounds}" + (" (warm-up)" if not k else ""), flush=True)
     med = statistics.median
     out = {"before_revision": before, "rounds": rounds, "episode_steps": steps, "cpu": roofline.cpu(),
            "macs_per_iteration": macs, "peak_gflops": {p: med(v) for p, v in peaks.items()},
+           "peak_dtype": {p: n.dtype.__name__ for p, n in PRECISIONS.items()},
            "episode_er": {"task": task.name, "iterations_per_step": inference.iterations,
                           "window": inference.window, "macs_per_iteration": episode_macs}}
     for side in ("before", "after"):
         f = figures[side]
         s = {"iteration_ms": {}, "fraction_of_peak": {}, "gflops": {}, "episode_x_real_time": {},
              "episode_ms_per_step": {}, "episode_outside_er_ms_per_step": {}}
-        for prec in peaks:
+        for prec in f[0]["iteration_ms"]:  # the precisions that tree has
             ms = med(r["iteration_ms"][prec] for r in f)
-            eff = roofline.efficiency(macs, ms / 1e3, out["peak_gflops"][prec])
+            eff = roofline.efficiency(macs, ms / 1e3, out["peak_gflops"][out["peak_dtype"][prec]])
             s["iteration_ms"][prec] = ms
             s["gflops"][prec] = eff["gflops"]
             s["fraction_of_peak"][prec] = eff["fraction_of_peak"]
@@ -111,13 +113,16 @@ def run(quick: bool = False, before: str = BEFORE) -> dict:
     out["rounds_raw"] = {side: [{k: v for k, v in r.items() if k != "tree"} for r in f] for side, f in figures.items()}
     b, a = out["before"], out["after"]
     out["ratio"] = {
-        "iteration_before_over_after": {p: b["iteration_ms"][p] / a["iteration_ms"][p] for p in peaks},
+        "iteration_before_over_after": {p: b["iteration_ms"][p] / a["iteration_ms"][p]
+                                        for p in a["iteration_ms"] if p in b["iteration_ms"]},
         "episode_after_over_before_float64": {p: a["episode_x_real_time"][p] / b["episode_x_real_time"]["float64"]
-                                              for p in peaks},
+                                              for p in a["episode_x_real_time"]},
+        # a precision the earlier tree lacks, against float64 of the same tree (side by side in this run)
+        "iteration_float64_over": {p: a["iteration_ms"]["float64"] / a["iteration_ms"][p] for p in a["iteration_ms"]},
     }
     for side in ("before", "after"):
         s = out[side]
         print(f"  {side}: ER iteration " + ", ".join(
-            f"{p} {s['iteration_ms'][p]:.3f} ms ({100 * s['fraction_of_peak'][p]:.1f} % of peak)" for p in peaks)
-            + "; Task 1 episode " + ", ".join(f"{p} {s['episode_x_real_time'][p]:.2f}x real time" for p in peaks))
+            f"{p} {ms:.3f} ms ({100 * s['fraction_of_peak'][p]:.1f} % of peak)" for p, ms in s["iteration_ms"].items())
+            + "; Task 1 episode " + ", ".join(f"{p} {x:.2f}x real time" for p, x in s["episode_x_real_time"].items()))
     return out

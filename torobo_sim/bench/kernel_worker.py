@@ -3,8 +3,9 @@ with ``PYTHONPATH=TREE``, so that it times the ``torobo_sim`` of that source tre
 an earlier revision. It uses only calls that revision also has (``FastWindow.optimise``,
 ``run_episode``, ``EpisodeResult.steps_s``) and writes its figures as JSON:
 
-- ``iteration_ms``: one ER iteration per precision (the median over ``--reps`` of 50
-  iterations on the window of ``bench pvrnn``: model pfsm_seed0, 100 steps, seed 0);
+- ``iteration_ms``: one ER iteration per precision the tree has (``params.PRECISION_NAMES``;
+  the median over ``--reps`` of 50 iterations on the window of ``bench pvrnn``: model
+  pfsm_seed0, 100 steps, seed 0);
 - ``episode_steps_s``: one episode of the default task (Task 1) of ``--steps`` network steps
   (adaptive, seed 0), its step loop's seconds, per precision, and ``episode_er_s`` the part of
   them spent in the ER kernel (``FastWindow.optimise``, timed around each call).
@@ -21,7 +22,11 @@ import tempfile
 import time
 from pathlib import Path
 
-PRECISIONS = ("float64", "float32")
+
+def _fast_window(FastWindow, m64, T: int, numerics):
+    """``FastWindow`` for one of ``inference.PRECISIONS``' values: a float type (earlier trees)
+    or a ``Numerics`` (dtype, fast_exp)."""
+    return FastWindow(m64, T, *numerics) if isinstance(numerics, tuple) else FastWindow(m64, T, numerics)
 
 
 def main() -> int:
@@ -43,6 +48,7 @@ def main() -> int:
     from torobo_sim.motion.primitives import render_cycles, sample_pfsm
     from torobo_sim.pvrnn.checkpoint import load_model
     from torobo_sim.pvrnn.fast import FastWindow
+    from torobo_sim.pvrnn.inference import PRECISIONS
     from torobo_sim.runner.closed_loop import run_episode
 
     torch.set_num_threads(1)
@@ -57,7 +63,7 @@ def main() -> int:
     out = {"tree": str(tree), "iteration_ms": {}, "episode_steps_s": {}, "steps": args.steps}
     aa = a.copy()
     for prec in PRECISIONS:
-        fast = FastWindow(m64, T, getattr(np, prec))
+        fast = _fast_window(FastWindow, m64, T, PRECISIONS[prec])
         times = []
         for r in range(args.reps + 1):  # the first compiles
             aa[:] = a

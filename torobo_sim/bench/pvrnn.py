@@ -9,7 +9,9 @@ one run. Figures:
   output vectorised over time, one fused matmul per step);
 - ``fast_ms``: one iteration of the numba path (forward + backward + Adam), inside the ER loop,
   in float32 (``fast_precision``; ``[inference] precision = "float32"``), and
-  ``fast_float64_ms`` the same in float64 (the default, the reference numerics);
+  ``fast_float64_ms`` the same in float64 (the default, the reference numerics), and
+  ``fast_float64_fastexp_ms`` in float64 with the polynomial exp (``precision =
+  "float64-fastexp"``), all three side by side;
 - ``er_step_ms``: one ``ErrorRegression.step`` at the default settings (float64), window full,
   and ``er_step_float32_ms`` the same in float32;
 - ``four_models_step_ms``: one step of 4 models (sequential, one core) and the steps/s it allows;
@@ -124,8 +126,10 @@ def _roofline(config, T: int, iteration_ms: dict) -> dict:
 
     macs = roofline.er_iteration_macs(config, T)
     out = {"cpu": roofline.cpu(), "macs_per_iteration": macs["total"]}
+    peaks = {}  # one probe per float type (float64-fastexp is measured against float64's peak)
     for prec, ms in iteration_ms.items():
-        peak = roofline.fma_peak(PRECISIONS[prec].dtype)
+        dtype = PRECISIONS[prec].dtype
+        peak = peaks[dtype] = peaks.get(dtype) or roofline.fma_peak(dtype)
         out[prec] = {"peak_gflops": peak["peak_gflops"], "probe_accumulators": peak["accumulators"],
                      **roofline.efficiency(macs["total"], ms / 1e3, peak["peak_gflops"])}
     return out
@@ -171,10 +175,13 @@ def run(quick: bool = False) -> dict:
     res = {"model": model_name, "window": T, "fast_precision": FAST}
     res["eager_stepwise_ms"] = 1e3 * _median_time(eager_step, max(3, rep // 3))
     res["eager_reference_ms"] = 1e3 * _median_time(eager_ref, rep)
-    for prec, key in ((FAST, "fast_ms"), ("float64", "fast_float64_ms")):  # side by side
+    for prec, key in ((FAST, "fast_ms"), ("float64", "fast_float64_ms"),
+                      ("float64-fastexp", "fast_float64_fastexp_ms")):  # side by side
         res[key] = 1e3 * _median_time(fast_iters(FastWindow(m64, T, *PRECISIONS[prec])), rep) / n_it
     res["ratio_float64_over_fast"] = res["fast_float64_ms"] / res["fast_ms"]
-    res["roofline"] = _roofline(model.config, T, {"float64": res["fast_float64_ms"], "float32": res["fast_ms"]})
+    res["ratio_float64_over_fastexp"] = res["fast_float64_ms"] / res["fast_float64_fastexp_ms"]
+    res["roofline"] = _roofline(model.config, T, {"float64": res["fast_float64_ms"], "float32": res["fast_ms"],
+                                                  "float64-fastexp": res["fast_float64_fastexp_ms"]})
     res["profile"] = {prec: kernel_profile.profile(FastWindow(m64, T, *PRECISIONS[prec]), a, eps, x, st,
                                                    repeats=3 if quick else 11)
                       for prec in ("float64", "float32")}
@@ -222,12 +229,14 @@ def run(quick: bool = False) -> dict:
     print(f"{'  eager, step by step':34s} {res['eager_stepwise_ms']:9.3f} {res['ratio_stepwise_over_fast']:8.1f}")
     print(f"{'  eager reference (model.py)':34s} {res['eager_reference_ms']:9.3f} {res['ratio_reference_over_fast']:8.1f}")
     print(f"{'  fast, float64 (numba, incl. Adam)':34s} {res['fast_float64_ms']:9.3f} {res['ratio_float64_over_fast']:8.1f}")
+    print(f"{'  fast, float64-fastexp (numba)':34s} {res['fast_float64_fastexp_ms']:9.3f} "
+          f"{res['fast_float64_fastexp_ms'] / res['fast_ms']:8.1f}")
     print(f"{'  fast, float32 (numba, incl. Adam)':34s} {res['fast_ms']:9.3f} {1.0:8.1f}  (goal <= 0.21)")
     roof = res["roofline"]
     print(f"roofline ({roof['cpu']['model']}, numba target {roof['cpu']['numba_target']}; "
           f"{roof['macs_per_iteration']:,} multiply-adds per iteration): " + ", ".join(
               f"{p} {r['gflops']:.2f} GFLOP/s = {100 * r['fraction_of_peak']:.1f} % of the probed {r['peak_gflops']:.1f}"
-              for p, r in roof.items() if p in ("float64", "float32")))
+              for p, r in roof.items() if p in PRECISIONS))
     for prec, p in res["profile"].items():
         print(f"profile, {prec}: recurrence {100 * p['recurrence']:.0f} %, time-parallel blocks "
               f"{100 * p['time_parallel']:.0f} %, Adam {100 * p['adam']:.0f} %")

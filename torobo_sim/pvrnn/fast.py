@@ -1,7 +1,9 @@
 """Fast error-regression kernels: numba, hand-written forward and reverse-mode backward over a
 window, gradients w.r.t. the window's A only (weights frozen), preallocated buffers; generic in
 the float type: float64 (the reference numerics) or float32 (``Weights.from_model(model, dtype)``,
-docs/fast_path.md, "float32"), every constant taken in the type of the arrays it meets.
+docs/fast_path.md, "float32"), every constant taken in the type of the arrays it meets; and in
+float64 in the exp they call: libm's (the reference) or the vectorising polynomial ``_exp64``
+(``Weights.ex``, docs/fast_path.md, "float64 with a polynomial exp").
 
 The maths is exactly ``model.py``: the same equations with the same operations in the same
 order, so the two agree to rounding (``tests/test_pvrnn_fast.py`` checks loss and gradients
@@ -244,15 +246,22 @@ def _hand_back(a, win: Window) -> None:
 # ---------------------------------------------------------------- helpers
 
 
+# A float's IEEE bits and back, as LLVM bitcasts (which vectorise): int32 <-> float32, int64 <-> float64.
+_BITCASTS = {types.int32: (types.float32, llvm_ir.FloatType()), types.int64: (types.float64, llvm_ir.DoubleType()),
+             types.float32: (types.int32, llvm_ir.IntType(32)), types.float64: (types.int64, llvm_ir.IntType(64))}
+
+
 @intrinsic
-def _f32_from_bits(typingctx, n):
-    """The float32 whose IEEE bits are the int32 ``n`` (an LLVM bitcast, which vectorises)."""
-    if n != types.int32:
+def _bitcast(typingctx, v):
+    """The float whose IEEE bits are the integer ``v``, or the bits of the float ``v`` as an
+    integer of its width (``_BITCASTS``)."""
+    if v not in _BITCASTS:
         return None
+    to, llvm_to = _BITCASTS[v]
 
     def codegen(context, builder, sig, args):
-        return builder.bitcast(args[0], llvm_ir.FloatType())
-    return types.float32(types.int32), codegen
+        return builder.bitcast(args[0], llvm_to)
+    return to(v), codegen
 
 
 _F = np.float32
@@ -273,29 +282,7 @@ def _exp32(x):
     r = x - n * _LN2_HI - n * _LN2_LO
     c = _TAYLOR
     p = c[0] + r * (c[1] + r * (c[2] + r * (c[3] + r * (c[4] + r * (c[5] + r * (c[6] + r * c[7]))))))
-    return p * _f32_from_bits(np.int32((np.int32(n) + np.int32(127)) << np.int32(23)))
-
-
-@intrinsic
-def _f64_from_bits(typingctx, n):
-    """The float64 whose IEEE bits are the int64 ``n`` (an LLVM bitcast, which vectorises)."""
-    if n != types.int64:
-        return None
-
-    def codegen(context, builder, sig, args):
-        return builder.bitcast(args[0], llvm_ir.DoubleType())
-    return types.float64(types.int64), codegen
-
-
-@intrinsic
-def _bits_of_f64(typingctx, x):
-    """The IEEE bits of the float64 ``x`` as an int64 (an LLVM bitcast, which vectorises)."""
-    if x != types.float64:
-        return None
-
-    def codegen(context, builder, sig, args):
-        return builder.bitcast(args[0], llvm_ir.IntType(64))
-    return types.int64(types.float64), codegen
+    return p * _bitcast(np.int32((np.int32(n) + np.int32(127)) << np.int32(23)))
 
 
 _LOG2E_64, _LN2_HI_64, _LN2_LO_64 = 1.4426950408889634, 6.93147180369123816490e-01, 1.90821492927058770002e-10
@@ -323,7 +310,7 @@ def _exp64(x):
     x = min(max(x, _EXP64_LO), _EXP64_HI)
     t = x * _LOG2E_64 + _SHIFTER
     n = t - _SHIFTER
-    k = _bits_of_f64(t) - _SHIFTER_BITS
+    k = _bitcast(t) - _SHIFTER_BITS
     r = (x - n * _LN2_HI_64) - n * _LN2_LO_64
     c = _C
     r2 = r * r
@@ -333,7 +320,7 @@ def _exp64(x):
     q2 = (c[8] + c[9] * r) + r2 * (c[10] + c[11] * r)
     q3 = c[12] + c[13] * r
     p = (q0 + r4 * q1) + (r4 * r4) * (q2 + r4 * q3)
-    return p * _f64_from_bits((k + np.int64(1023)) << np.int64(52))
+    return p * _bitcast((k + np.int64(1023)) << np.int64(52))
 
 
 def _exp(x, ex):
@@ -775,7 +762,8 @@ def optimise_batch(windows: list, problems: list, iterations: int, lrs) -> np.nd
     each ``a`` updated in place; returns (B, 2) [F before, F after]."""
     if len(problems) != len(windows):
         raise ValueError(f"optimise_batch: {len(windows)} windows for {len(problems)} problems")
-    if len({w.fw.storage for w in windows}) > 1:  # e.g. an adapted model among shipped ones: one call each (the same results)
+    if len({(w.fw.storage, type(w.fw.ex)) for w in windows}) > 1:  # e.g. an adapted model among shipped ones, or
+        # two exps: one call each (the same results)
         return np.array([w.optimise(*p[:6], iterations, lr, *p[6:]) for w, p, lr in zip(windows, problems, lrs)])
     wins = tuple(fw.window(*p) for fw, p in zip(windows, problems))
     F = np.zeros((len(wins), 2))
