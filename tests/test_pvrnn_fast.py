@@ -83,8 +83,9 @@ def test_polynomial_exp_is_within_two_ulps_of_libm():
                         np.linspace(-0.35, 0.35, 300_001), [-708.0, 709.0, 0.0, -0.0]])
     poly, libm = np.empty_like(x), np.empty_like(x)
     both(x, poly, libm)
-    ulps = np.abs(poly - libm) / np.spacing(libm)
-    assert ulps.max() <= 2.0
+    signed = (poly - libm) / np.spacing(libm)
+    assert np.abs(signed).max() <= 2.0
+    assert abs(signed.mean()) <= 0.05  # no systematic lean: its differences are last-bit noise
     assert 0.1 < (poly != libm).mean() < 0.9  # a numerics of its own, not libm's bits
     edge = np.array([-708.0, -np.inf, -800.0, 709.0, np.inf, 800.0, np.nan])
     out, _ = np.empty_like(edge), np.empty_like(edge)

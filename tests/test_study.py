@@ -271,8 +271,10 @@ def test_conditions_analysed_side_by_side_give_what_each_gives_alone(tmp_path):
 
 
 _INTERRUPTED = """
+import signal
 import sys
 from pathlib import Path
+signal.signal(signal.SIGINT, signal.default_int_handler)  # as a terminal's process: a parent in the background may ignore SIGINT
 from torobo_sim.runner.study import analyze_conditions
 root = Path(sys.argv[1])
 pairs = [a.split(":") for a in sys.argv[2:]]  # CONDITION:LOG_FOLDER

@@ -106,6 +106,12 @@ def _table(header, rows) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _listed(items) -> str:
+    """``a``, ``a and b``, ``a, b and c``: items as a sentence lists them."""
+    items = list(items)
+    return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
+
+
 def _cell(text: str) -> str:
     return text.replace("|", "\\|")
 
@@ -280,7 +286,7 @@ def kernel_side_by_side(bench_dir: Path = BENCH_DIR) -> str:
     need = b["episode_ms_per_step"]["float64"] / goal["episode_ratio"]
     foot = (f"\nThe episode target asks for at most {_num(need)} ms per network step (the earlier float64 step, "
             f"{_num(b['episode_ms_per_step']['float64'])} ms, over {goal['episode_ratio']:g}); outside ER this "
-            f"tree's steps take " + " and ".join(f"{_num(a['episode_outside_er_ms_per_step'][p])} ms ({p})" for p in precs)
+            f"tree's steps take " + _listed(f"{_num(a['episode_outside_er_ms_per_step'][p])} ms ({p})" for p in precs)
             + ".")
     er = k.get("episode_er")
     if er:  # the roofline's bound on the episode (kernel.json from before this field: no bound)
@@ -290,9 +296,9 @@ def kernel_side_by_side(bench_dir: Path = BENCH_DIR) -> str:
         foot += (f" Its ER step is {er['iterations_per_step']} iterations on a {er['window']}-step window "
                  f"({er['macs_per_iteration']:,} multiply-adds each). Even at the probed peak, with this tree's "
                  "time outside ER, the episode could run at most "
-                 + " and ".join(f"{caps[p]['at_peak']:.2f}x ({p})" for p in caps)
+                 + _listed(f"{caps[p]['at_peak']:.2f}x ({p})" for p in caps)
                  + " the float64 before; with ER taking no time at all, at most "
-                 + " and ".join(f"{caps[p]['er_free']:.2f}x ({p})" for p in caps) + ".")
+                 + _listed(f"{caps[p]['er_free']:.2f}x ({p})" for p in caps) + ".")
         best = max(c["at_peak"] for c in caps.values())
         foot += (f" The {goal['episode_ratio']:g}x target lies "
                  + ("above the at-peak bound in every precision: no ER kernel alone can reach it."
