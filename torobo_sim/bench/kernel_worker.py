@@ -3,7 +3,7 @@ with ``PYTHONPATH=TREE``, so that it times the ``torobo_sim`` of that source tre
 an earlier revision. It uses only calls that revision also has (``FastWindow.optimise``,
 ``run_episode``, ``EpisodeResult.steps_s``) and writes its figures as JSON:
 
-- ``iteration_ms``: one ER iteration per precision the tree has (``params.PRECISION_NAMES``;
+- ``iteration_ms``: one ER iteration per precision the tree has (``inference.PRECISIONS``;
   the median over ``--reps`` of 50 iterations on the window of ``bench pvrnn``: model
   pfsm_seed0, 100 steps, seed 0);
 - ``episode_steps_s``: one episode of the default task (Task 1) of ``--steps`` network steps

@@ -76,8 +76,8 @@ class PolyExp(NamedTuple):
 
 
 # The exp a ``Weights`` carries (its ``ex``). Two classes, so that numba compiles one
-# specialisation of every kernel for each: the choice costs nothing at run time, and the
-# reference's machine code is the code it was before the choice existed.
+# specialisation of every kernel for each: the choice is made at compile time, not per call,
+# and the reference computes what it did before the choice existed, bit for bit.
 LIBM, POLY = LibmExp(), PolyExp()
 
 
@@ -305,8 +305,9 @@ def _exp64(x):
     built from its exponent bits. x is clamped to [-708, 709] (2^n stays a normal number): below
     it libm's exp is subnormal or 0 and this is exp(-708) (~3e-308), above it libm's overflows
     to inf and this is exp(709) (~8e307); tanh and sigma are the same either way. Against libm's
-    exp it is within 2 float64 ulps (``tests/test_pvrnn_fast.py`` checks it on a million points),
-    and it is not bit for bit libm's: a different numerics from the reference."""
+    exp it is within 2 float64 ulps and leans neither way (``tests/test_pvrnn_fast.py`` checks
+    both on a million points), and it is not bit for bit libm's: a different numerics from the
+    reference."""
     x = min(max(x, _EXP64_LO), _EXP64_HI)
     t = x * _LOG2E_64 + _SHIFTER
     n = t - _SHIFTER
