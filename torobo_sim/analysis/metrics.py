@@ -65,10 +65,7 @@ def run_summary(run: Run) -> dict:
 def model_summary(runs: list[dict]) -> dict:
     """One model's summary from its runs under several seeds: each per-regime (and pooled)
     mean averaged over the runs that have it; counts summed."""
-    def avg(values):
-        v = [x for x in values if x is not None]
-        return float(np.mean(v)) if v else None
-
+    avg = stats.mean_of_present
     out = {"files": [r["file"] for r in runs], "n_runs": len(runs),
            "steps": sum(r["steps"] for r in runs),
            "n_transitions": sum(r["n_transitions"] for r in runs),

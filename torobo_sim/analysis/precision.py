@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from torobo_sim.analysis.stats import mean_of_present
 from torobo_sim.logs.reader import read_precision
 
 FREE, INTERACTION = "free", "interaction"
@@ -73,12 +74,6 @@ def precision_summaries(runs) -> dict:
             by.setdefault(r.task, {}).setdefault(r.policy, {}).setdefault(r.model, []).append(s)
     return {t: {p: {m: model_summary(v) for m, v in sorted(by_m.items())} for p, by_m in sorted(by_p.items())}
             for t, by_p in sorted(by.items())}
-
-
-def mean_of_present(vectors) -> list | None:
-    """The elementwise mean of the vectors that are not None (None when none is)."""
-    present = [v for v in vectors if v is not None]
-    return np.mean(present, axis=0).tolist() if present else None
 
 
 def table_header(joints) -> list[str]:

@@ -17,6 +17,13 @@ def t_quantile(n: int, level: float = LEVEL) -> float:
     return float(_st.t.ppf(0.5 + level / 2.0, n - 1))
 
 
+def mean_of_present(values):
+    """The mean of the values that are not None, elementwise where they are vectors (a float, or
+    a list); None when none is."""
+    present = [v for v in values if v is not None]
+    return np.mean(present, axis=0).tolist() if present else None
+
+
 def mean_ci(values, level: float = LEVEL) -> dict:
     """Mean and Student-t confidence interval of replicate values (NaNs dropped):
 

@@ -368,7 +368,8 @@ def _pf_estimate(results: dict, faults: list, labels: dict) -> list[str]:
                 joints = joints or next(iter(models.values()))["joints"]
     if not cells:
         return []
-    from torobo_sim.analysis.precision import mean_of_present, table_cells, table_header
+    from torobo_sim.analysis.precision import table_cells, table_header
+    from torobo_sim.analysis.stats import mean_of_present
 
     mean = lambda ms, key: float(np.mean([m[key] for m in ms]))  # noqa: E731
     L = ["Why, from the estimate: the precision-aware rule's adaptive runs over their free-generation steps "
