@@ -306,11 +306,15 @@ def test_an_interrupted_side_by_side_analysis_leaves_each_folder_whole_or_absent
     while not (tmp_path / "small" / "analysis").exists() and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.05)
     assert proc.poll() is None, proc.communicate()[1][-2000:]   # still analysing when the first folder lands
+    # which conditions had finished is read just before Ctrl-C, not assumed: under load "big" can
+    # land before "small" (their workers start unevenly), and then "c" and "d" are the ones running
+    landed = [c for c in conditions if (tmp_path / c / "analysis").exists()]
     os.killpg(proc.pid, signal.SIGINT)
     _out, err = proc.communicate(timeout=120)
     assert proc.returncode != 0 and "KeyboardInterrupt" in err
     done = [c for c in conditions if (tmp_path / c / "analysis").exists()]
-    assert done == ["small"]    # big and c interrupted; d, not started before Ctrl-C, never starts
+    assert "small" in landed and len(landed) < len(conditions)
+    assert done == landed       # the running ones interrupted; none not started before Ctrl-C starts after it
     for c in done:
         assert {"metrics.json", "report.md", "figures"} <= {p.name for p in (tmp_path / c / "analysis").iterdir()}
     assert not [p for c in conditions for p in (tmp_path / c).iterdir() if p.name != "analysis"]  # no staging left
