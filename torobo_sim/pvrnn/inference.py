@@ -35,6 +35,7 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
+from torobo_sim import numerics
 from torobo_sim.errors import UserError
 from torobo_sim.params import PRECISION_NAMES, InferenceParams
 from torobo_sim.pvrnn.model import State, free_energy, reconstruction_error
@@ -171,16 +172,16 @@ class ErrorRegression:
         for lw, dl in zip(self.fw.layers, d):
             Z = lw.p.shape[0] // 2
             r = lw.P @ dl + lw.p
-            out.append((np.tanh(r[:Z]), np.exp(r[Z:])))
+            out.append((np.tanh(r[:Z]), numerics.exp(r[Z:])))  # numerics: the same bits on every CPU
         return out
 
     def _new_a(self) -> np.ndarray:
         """A of the newest step from its prior (unit Gaussian at the true t = 0)."""
         if self.T == 0 and self.t0:
             return np.zeros(self.a.shape[1])
-        at = lambda m: np.arctanh(np.clip(m, -A_MU_CLIP, A_MU_CLIP))  # noqa: E731
+        at = lambda m: numerics.arctanh(np.clip(m, -A_MU_CLIP, A_MU_CLIP))  # noqa: E731
         prior = self._prior_params([self.last_state[1], self.last_state[3]])
-        return np.concatenate([v for m, s in prior for v in (at(m), np.log(s))])
+        return np.concatenate([v for m, s in prior for v in (at(m), numerics.log(s))])
 
     def prior_rollout(self, state, n: int) -> np.ndarray:
         """Run the prior past the window with z = mu_p for ``n`` steps -> outputs (n, 4)."""
