@@ -17,6 +17,8 @@ Blocks:
   defaults and ranges (``params.SECTIONS``, the tables ``torobo_sim.checks`` validates by);
 - ``pvrnn-profile``: the ER iteration's roofline (probed peak, achieved rate) and where its
   time goes, block by block, from ``docs/benchmarks/pvrnn.json``;
+- ``pvrnn-machines``: the ER iteration's efficiency on each machine with a ``bench pvrnn``
+  record (``docs/benchmarks/pvrnn.json`` and ``docs/benchmarks/machines/*/pvrnn.json``);
 - ``study-sizes``: each study's planned runs and network steps, from ``studies/*.toml``;
 - ``calibration-human``, ``calibration-regulation``: the calibration records of ``torobo-sim
   calibrate`` (``analysis/calibration/*_human.json``, ``analysis/calibration/*_regulation.json``),
@@ -345,6 +347,33 @@ def pvrnn_profile(bench_dir: Path = BENCH_DIR) -> str:
     return head + t1 + "\n" + _table(("block", "float64", "float32"), rows)
 
 
+def pvrnn_machines(bench_dir: Path = BENCH_DIR) -> str:
+    """The ER iteration's efficiency on each machine with a ``bench pvrnn`` record: this tree's
+    ``bench_dir/pvrnn.json`` and each ``bench_dir/machines/NAME/pvrnn.json`` (the same benchmark
+    run on another machine), per precision the milliseconds, the achieved and the probed rate,
+    and the 20 % target of the kernel work (``KERNEL_TARGETS``)."""
+    target = KERNEL_TARGETS["fraction_of_peak"]
+    files = [bench_dir / "pvrnn.json"] + sorted((bench_dir / "machines").glob("*/pvrnn.json"))
+    rows = []
+    for f in files:
+        data = _bench("pvrnn", f.parent)
+        roof = data.get("roofline")
+        if not roof:
+            raise UserError(f"{f}: no 'roofline' (made by an older pvrnn benchmark: run it again into this file)")
+        ms = {"float64": data["fast_float64_ms"], "float32": data["fast_ms"]}
+        if "fast_float64_fastexp_ms" in data:
+            ms["float64-fastexp"] = data["fast_float64_fastexp_ms"]
+        cpu = roof["cpu"]
+        where = f"[`{f.relative_to(bench_dir.parent).as_posix()}`]({f.relative_to(bench_dir.parent).as_posix()})"
+        for p in ms:
+            frac = roof[p]["fraction_of_peak"]
+            rows.append((f"{_cell(cpu['model'])} (`{cpu['numba_target']}`), {where}", p, _num(ms[p]),
+                         _num(roof[p]["gflops"]), _num(roof[p]["peak_gflops"]), f"{100 * frac:.1f} %",
+                         "met" if frac >= target else "not met"))
+    return _table(("machine, record", "precision", "ms / iteration", "GFLOP/s", "probed peak GFLOP/s", "of the peak",
+                   f">= {100 * target:.0f} % of peak"), rows)
+
+
 def study_sizes_table() -> str:
     """Each shipped study's planned runs and network steps (``runner.study.study_size``), and
     the total of the studies that run into their own folder (those sharing another study's
@@ -613,6 +642,7 @@ def render(name: str, bench_dir: Path = BENCH_DIR) -> str:
     fixed = {"commands": commands_table, "command-usage": command_usage, "step-fields": step_fields_table, "states-fields": states_fields_table,
              "task-fields": task_fields_table, "kernel-before-after": lambda: kernel_table(bench_dir),
              "study-sizes": study_sizes_table, "pvrnn-profile": lambda: pvrnn_profile(bench_dir),
+             "pvrnn-machines": lambda: pvrnn_machines(bench_dir),
              "kernel-side-by-side": lambda: kernel_side_by_side(bench_dir),
              "calibration-human": calibration_human_table, "calibration-regulation": calibration_regulation_table,
              "baseline-planted": baseline_planted_table, "robot-characterization": robot_characterization,
