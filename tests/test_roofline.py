@@ -109,6 +109,23 @@ def test_the_side_by_side_block_bounds_the_episode_by_the_roofline(tmp_path):
     assert "above the at-peak bound in every precision" in docgen.render("kernel-side-by-side", tmp_path)
 
 
+def test_another_machines_side_by_side_block_reads_its_own_record(tmp_path):
+    """``kernel-side-by-side-NAME``: the same block from ``machines/NAME/kernel.json``, its link
+    to that file; a machine without a record is one line naming the file."""
+    (tmp_path / "kernel.json").write_text(json.dumps(_kernel_json(
+        {"float64": 0.4}, {"float64": 0.3}, {"float64": 5.0}, {"float64": 10.0})))
+    (tmp_path / "machines" / "slow").mkdir(parents=True)
+    data = _kernel_json({"float64": 1.2}, {"float64": 0.9}, {"float64": 2.0}, {"float64": 3.0})
+    data["kernel"]["cpu"]["model"] = "Slow CPU"
+    (tmp_path / "machines" / "slow" / "kernel.json").write_text(json.dumps(data))
+    here, there = docgen.render("kernel-side-by-side", tmp_path), docgen.render("kernel-side-by-side-slow", tmp_path)
+    assert "Test CPU" in here and "Slow CPU" not in here
+    assert "Slow CPU" in there and "0.9 ms" in there and "1.50x the float64 before" in there
+    assert f"[`docs/{tmp_path.name}/machines/slow/kernel.json`]({tmp_path.name}/machines/slow/kernel.json)" in there
+    with pytest.raises(UserError, match=r"machines/none/kernel\.json: no such"):
+        docgen.render("kernel-side-by-side-none", tmp_path)
+
+
 def test_a_precision_the_earlier_tree_lacks_is_against_float64_of_this_tree(tmp_path):
     """float64-fastexp has no before (the earlier tree has no such setting): its iteration is
     compared with this tree's float64, against the float64 peak (``peak_dtype``)."""

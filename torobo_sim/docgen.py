@@ -40,6 +40,8 @@ Blocks:
 - ``kernel-side-by-side``: the fast path of this tree against an earlier revision's, timed in
   one run (``bench kernel``), from ``docs/benchmarks/kernel.json``, with the targets of
   ``KERNEL_TARGETS``;
+- ``kernel-side-by-side-MACHINE``: the same from another machine's ``bench kernel`` record,
+  ``docs/benchmarks/machines/MACHINE/kernel.json``;
 - ``kernel-before-after``: the ER kernel's figures (``KERNEL_ROWS``) from ``docs/benchmarks/``
   beside those of the code before the float32 kernel, ``docs/benchmarks/before-kernel/``, both
   from one session on one machine (the after figures kept in ``docs/benchmarks/float32-kernel/``);
@@ -251,14 +253,18 @@ def kernel_table(bench_dir: Path = BENCH_DIR) -> str:
             + _table(("figure", "before", "after", "after / before", "target"), rows))
 
 
-def kernel_side_by_side(bench_dir: Path = BENCH_DIR) -> str:
-    """``bench kernel``'s figures (``bench_dir/kernel.json``): per precision the ER iteration
-    before and after, its fraction of the probed peak against ``KERNEL_TARGETS``, and the
-    Task 1 episode as a multiple of real time and of the earlier revision's float64 episode."""
-    k = _bench("kernel", bench_dir)
+def kernel_side_by_side(bench_dir: Path = BENCH_DIR, machine: str = "") -> str:
+    """``bench kernel``'s figures (``bench_dir/kernel.json``, or with ``machine`` the same
+    benchmark run on another machine, ``bench_dir/machines/MACHINE/kernel.json``): per precision
+    the ER iteration before and after, its fraction of the probed peak against
+    ``KERNEL_TARGETS``, and the Task 1 episode as a multiple of real time and of the earlier
+    revision's float64 episode."""
+    where = bench_dir / "machines" / machine if machine else bench_dir
+    k = _bench("kernel", where)
     b, a, goal = k["before"], k["after"], KERNEL_TARGETS
     cpu = k["cpu"]
-    head = (f"From [`docs/benchmarks/kernel.json`](benchmarks/kernel.json): revision `{k['before_revision']}` (before) and "
+    rel = (where / "kernel.json").relative_to(bench_dir.parent).as_posix()
+    head = (f"From [`docs/{rel}`]({rel}): revision `{k['before_revision']}` (before) and "
             f"this tree (after), alternated in one run, {k['rounds']} rounds, medians; {_cell(cpu['model'])}, "
             f"SIMD {_cell(cpu['simd_flags'] or '-')}, numba compiling for `{cpu['numba_target']}`; probed peak "
             + ", ".join(f"{p} {_num(k['peak_gflops'][p])} GFLOP/s" for p in ("float64", "float32"))
@@ -649,6 +655,8 @@ def render(name: str, bench_dir: Path = BENCH_DIR) -> str:
              "er-characterization": er_characterization}
     if name in fixed:
         return fixed[name]()
+    if name.startswith("kernel-side-by-side-"):
+        return kernel_side_by_side(bench_dir, name[len("kernel-side-by-side-"):])
     if name.startswith("bench-"):
         return bench_table(name[len("bench-"):], bench_dir)
     if name.startswith("model-cards-"):
@@ -656,9 +664,9 @@ def render(name: str, bench_dir: Path = BENCH_DIR) -> str:
     if name.startswith("weights-norm-"):
         return weights_norm_table(name[len("weights-norm-"):])
     raise UserError(f"unknown generated block {name!r}: expected commands, command-usage, step-fields, states-fields, "
-                    "task-fields, kernel-before-after, kernel-side-by-side, study-sizes, pvrnn-profile, calibration-human, "
+                    "task-fields, kernel-before-after, kernel-side-by-side, study-sizes, pvrnn-profile, pvrnn-machines, calibration-human, "
                     "calibration-regulation, baseline-planted, robot-characterization, er-characterization, bench-SUITE, "
-                    "model-cards-DATA or weights-norm-DATA")
+                    "kernel-side-by-side-MACHINE, model-cards-DATA or weights-norm-DATA")
 
 
 def regenerate(text: str, where: str = "", bench_dir: Path = BENCH_DIR) -> str:
