@@ -165,3 +165,7 @@ def test_the_worker_refuses_a_tree_it_did_not_import(tmp_path):
     r = subprocess.run([sys.executable, str(WORKER), str(tmp_path), "--out", str(tmp_path / "o.json")],
                        capture_output=True, text=True)
     assert r.returncode == 2 and "not from" in r.stderr and not (tmp_path / "o.json").exists()
+
+
+def test_a_slower_setting_is_said_to_be_slower():
+    assert docgen._faster(1.25) == "1.25x faster" and docgen._faster(0.8) == "1.25x slower"

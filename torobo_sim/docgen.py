@@ -277,8 +277,8 @@ def kernel_side_by_side(bench_dir: Path = BENCH_DIR, machine: str = "") -> str:
     rows = []
     for p in precs:
         fa = a["fraction_of_peak"][p]
-        vs = (f"{k['ratio']['iteration_before_over_after'][p]:.2f}x faster" if p in b["iteration_ms"]
-              else f"{k['ratio']['iteration_float64_over'][p]:.2f}x faster than float64 after")
+        vs = (_faster(k["ratio"]["iteration_before_over_after"][p]) if p in b["iteration_ms"]
+              else _faster(k["ratio"]["iteration_float64_over"][p]) + " than float64 after")
         rows.append((f"ER iteration, {p}", before_ms(p), f"{_num(a['iteration_ms'][p])} ms ({100 * fa:.1f} %)", vs,
                      f">= {100 * goal['fraction_of_peak']:.0f} % of peak: {met(fa >= goal['fraction_of_peak'])}"))
     for p in precs:
@@ -312,6 +312,11 @@ def kernel_side_by_side(bench_dir: Path = BENCH_DIR, machine: str = "") -> str:
                  + ("above the at-peak bound in every precision: no ER kernel alone can reach it."
                     if goal["episode_ratio"] > best else "within the at-peak bound."))
     return head + _table(("figure", "before", "after", "after against before", "target"), rows) + foot + "\n"
+
+
+def _faster(ratio: float) -> str:
+    """A time ratio (the other's time over this one's) in words: "1.25x faster" or "1.09x slower"."""
+    return f"{ratio:.2f}x faster" if ratio >= 1 else f"{1 / ratio:.2f}x slower"
 
 
 def episode_bound(before_ms: float, outside_ms: float, iterations: int, macs: int, peak_gflops: float) -> dict:
