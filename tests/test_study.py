@@ -285,8 +285,10 @@ analyze_conditions([(c, sorted((root / f).glob("*.mcap")), root / c / "analysis"
 def test_an_interrupted_side_by_side_analysis_leaves_each_folder_whole_or_absent(tmp_path):
     """Ctrl-C (SIGINT to the process group, as a terminal sends it) while two workers analyse:
     the caller stops with KeyboardInterrupt, a condition that had finished keeps its whole
-    folder, the others leave no folder, no condition not yet started starts (the executor's
-    extra queued job did, before), and no staging folder stays behind."""
+    folder, the one started last (just now) leaves none, no condition not yet started starts
+    (the executor's extra queued job did, before), every folder left is whole, and no staging
+    folder stays behind. What had finished is read at Ctrl-C, since the order in which the
+    workers finish depends on the machine's load."""
     import signal
     import subprocess
     import sys
@@ -306,15 +308,18 @@ def test_an_interrupted_side_by_side_analysis_leaves_each_folder_whole_or_absent
     while not (tmp_path / "small" / "analysis").exists() and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.05)
     assert proc.poll() is None, proc.communicate()[1][-2000:]   # still analysing when the first folder lands
-    # which conditions had finished is read just before Ctrl-C, not assumed: under load "big" can
-    # land before "small" (their workers start unevenly), and then "c" and "d" are the ones running
+    # which conditions had finished is read just before Ctrl-C, not assumed: under load the big
+    # ones' workers can run ahead of the small one's, or finish within the instant of Ctrl-C
     landed = [c for c in conditions if (tmp_path / c / "analysis").exists()]
     os.killpg(proc.pid, signal.SIGINT)
     _out, err = proc.communicate(timeout=120)
     assert proc.returncode != 0 and "KeyboardInterrupt" in err
     done = [c for c in conditions if (tmp_path / c / "analysis").exists()]
-    assert "small" in landed and len(landed) < len(conditions)
-    assert done == landed       # the running ones interrupted; none not started before Ctrl-C starts after it
+    order = list(conditions)
+    started = order[:2 + len(landed)]   # two workers; each landing lets the next job start
+    assert "small" in landed and set(landed) <= set(done)
+    assert not set(done) - set(started)  # no job that had not started before Ctrl-C starts after it
+    assert started[-1] not in done       # the job started last, just now, is interrupted
     for c in done:
         assert {"metrics.json", "report.md", "figures"} <= {p.name for p in (tmp_path / c / "analysis").iterdir()}
     assert not [p for c in conditions for p in (tmp_path / c).iterdir() if p.name != "analysis"]  # no staging left
