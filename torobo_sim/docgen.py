@@ -330,6 +330,15 @@ def episode_bound(before_ms: float, outside_ms: float, iterations: int, macs: in
     return {"at_peak": before_ms / (outside_ms + er_ms), "er_free": before_ms / outside_ms}
 
 
+def _iteration_ms(data: dict) -> dict:
+    """precision -> ms per ER iteration of a ``bench pvrnn`` record (one from before
+    float64-fastexp has two)."""
+    ms = {"float64": data["fast_float64_ms"], "float32": data["fast_ms"]}
+    if "fast_float64_fastexp_ms" in data:
+        ms["float64-fastexp"] = data["fast_float64_fastexp_ms"]
+    return ms
+
+
 def pvrnn_profile(bench_dir: Path = BENCH_DIR) -> str:
     """The ER iteration's roofline and profile, from ``bench_dir/pvrnn.json`` (``roofline``,
     ``profile``): per precision the probed peak, the achieved rate and its fraction, and each
@@ -339,9 +348,7 @@ def pvrnn_profile(bench_dir: Path = BENCH_DIR) -> str:
     if not roof or not prof:
         raise UserError(f"{bench_dir / 'pvrnn.json'}: no 'roofline' and 'profile' (made by an older pvrnn benchmark: "
                         "run it again into this file)")
-    ms = {"float64": data["fast_float64_ms"], "float32": data["fast_ms"]}
-    if "fast_float64_fastexp_ms" in data:  # pvrnn.json from before float64-fastexp: two rows
-        ms["float64-fastexp"] = data["fast_float64_fastexp_ms"]
+    ms = _iteration_ms(data)
     cpu = roof["cpu"]
     head = (f"From [`docs/benchmarks/pvrnn.json`](benchmarks/pvrnn.json): {_cell(cpu['model'])}, SIMD "
             f"{_cell(cpu['simd_flags'] or '-')}, numba {cpu['numba']} compiling for `{cpu['numba_target']}`; one "
@@ -371,11 +378,10 @@ def pvrnn_machines(bench_dir: Path = BENCH_DIR) -> str:
         roof = data.get("roofline")
         if not roof:
             raise UserError(f"{f}: no 'roofline' (made by an older pvrnn benchmark: run it again into this file)")
-        ms = {"float64": data["fast_float64_ms"], "float32": data["fast_ms"]}
-        if "fast_float64_fastexp_ms" in data:
-            ms["float64-fastexp"] = data["fast_float64_fastexp_ms"]
+        ms = _iteration_ms(data)
         cpu = roof["cpu"]
-        where = f"[`{f.relative_to(bench_dir.parent).as_posix()}`]({f.relative_to(bench_dir.parent).as_posix()})"
+        rel = f.relative_to(bench_dir.parent).as_posix()
+        where = f"[`{rel}`]({rel})"
         for p in ms:
             frac = roof[p]["fraction_of_peak"]
             rows.append((f"{_cell(cpu['model'])} (`{cpu['numba_target']}`), {where}", p, _num(ms[p]),
