@@ -56,10 +56,16 @@ def test_kernel_table_sets_before_beside_after(tmp_path):
     assert rows["training epoch, full BPTT (s)"].endswith("| - | - | - | <= 0.23: - |")
 
 
-def _pvrnn_record(model, target, f64_ms, frac64, f32_ms, frac32):
+def _pvrnn_record(model, target, f64_ms, frac64, f32_ms, frac32, width=None):
+    """A bench pvrnn record; with ``width`` one whose probe knew its vector width and measured the
+    multiply-then-add roof (at half the peak), else one from the earlier, vectorised-loop probe."""
+    def entry(peak, frac):
+        e = {"gflops": 1.0, "peak_gflops": peak, "fraction_of_peak": frac}
+        if width:
+            e.update(probe_width_bits=width, mul_add_roof_gflops=peak / 2, fraction_of_mul_add_roof=2 * frac)
+        return e
     roof = {"cpu": {"model": model, "numba_target": target, "simd_flags": "avx2", "numba": "0"},
-            "macs_per_iteration": 1, "float64": {"gflops": 1.0, "peak_gflops": 2.0, "fraction_of_peak": frac64},
-            "float32": {"gflops": 1.0, "peak_gflops": 4.0, "fraction_of_peak": frac32}}
+            "macs_per_iteration": 1, "float64": entry(2.0, frac64), "float32": entry(4.0, frac32)}
     return json.dumps({"pvrnn": {"fast_float64_ms": f64_ms, "fast_ms": f32_ms, "roofline": roof}})
 
 
@@ -67,12 +73,16 @@ def test_the_machines_table_has_a_row_per_machine_and_precision(tmp_path):
     bench = tmp_path / "benchmarks"
     (bench / "machines" / "slow").mkdir(parents=True)
     (bench / "pvrnn.json").write_text(_pvrnn_record("Fast CPU", "znver3", 0.3, 0.25, 0.15, 0.2))
-    (bench / "machines" / "slow" / "pvrnn.json").write_text(_pvrnn_record("Slow CPU", "skylake-avx512", 0.9, 0.12, 0.6, 0.1))
+    (bench / "machines" / "slow" / "pvrnn.json").write_text(
+        _pvrnn_record("Slow CPU", "skylake-avx512", 0.9, 0.12, 0.6, 0.1, width=512))
     rows = [line for line in docgen.pvrnn_machines(bench).splitlines()[2:]]
     assert len(rows) == 4
-    assert rows[0].startswith("| Fast CPU (`znver3`), [`benchmarks/pvrnn.json`]") and rows[0].endswith("| float64 | 0.3 | 1 | 2 | 25.0 % | met |")
-    assert rows[1].endswith("| float32 | 0.15 | 1 | 4 | 20.0 % | met |")
-    assert "machines/slow/pvrnn.json" in rows[3] and rows[3].endswith("| 10.0 % | not met |")
+    assert rows[0].startswith("| Fast CPU (`znver3`), [`benchmarks/pvrnn.json`]")
+    # the earlier probe: a vectorised loop's peak, no multiply-then-add roof
+    assert rows[0].endswith("| float64 | 0.3 | 1 | 2 (vectorised loop) | 25.0 % | - | - | met |")
+    assert rows[1].endswith("| float32 | 0.15 | 1 | 4 (vectorised loop) | 20.0 % | - | - | met |")
+    assert "machines/slow/pvrnn.json" in rows[3]
+    assert rows[3].endswith("| float32 | 0.6 | 1 | 4 (512-bit) | 10.0 % | 2 | 20.0 % | not met |")
     (bench / "machines" / "slow" / "pvrnn.json").write_text(json.dumps({"pvrnn": {"fast_ms": 1, "fast_float64_ms": 1}}))
     with pytest.raises(docgen.UserError, match=r"slow/pvrnn\.json: no 'roofline'"):
         docgen.pvrnn_machines(bench)

@@ -68,7 +68,7 @@ def test_the_guard_recompiles_after_an_imported_module_changed(tmp_path, monkeyp
 def test_the_sources_are_followed_through_imports():
     names = lambda f: {p.relative_to(ROOT / "torobo_sim").as_posix() for p in kernel_cache.project_sources(f)}  # noqa: E731
     fast = names(str(ROOT / "torobo_sim" / "pvrnn" / "fast.py"))
-    assert {"pvrnn/fast.py", "pvrnn/simd.py"} <= fast and "robot/model.py" not in fast
+    assert {"pvrnn/fast.py", "pvrnn/simd.py", "pvrnn/libm_exp.py"} <= fast and "robot/model.py" not in fast
     bptt = names(str(ROOT / "torobo_sim" / "pvrnn" / "fast_bptt.py"))
     assert {"pvrnn/fast.py", "pvrnn/simd.py"} <= bptt  # through fast.py
     sim = names(str(ROOT / "torobo_sim" / "env" / "sim.py"))

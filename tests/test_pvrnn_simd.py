@@ -11,7 +11,7 @@ import torch
 from torobo_sim.paths import MODELS_DIR
 from torobo_sim.pvrnn import fast as K
 from torobo_sim.pvrnn.checkpoint import load_model
-from torobo_sim.pvrnn.simd import acc_vec_mat
+from torobo_sim.pvrnn import simd
 
 SHIPPED = MODELS_DIR / "pfsm_seed0.pt"
 
@@ -32,20 +32,31 @@ def _loop(v, M, out, n_in, n_out):
         j += 1
 
 
-@nb.njit(cache=False, fastmath=False, error_model="numpy")
-def _simd(v, M, out, n_in, n_out):
-    acc_vec_mat(v, M, out, n_in, n_out)
+def _product(vector_bytes):
+    acc_vec_mat = simd.make_acc_vec_mat(vector_bytes)
+
+    @nb.njit(cache=False, fastmath=False, error_model="numpy")
+    def product(v, M, out, n_in, n_out):
+        acc_vec_mat(v, M, out, n_in, n_out)
+    return product
+
+
+# both widths on every machine (LLVM splits a vector wider than the CPU's registers, lane for
+# lane), and the one this machine's kernels use
+WIDTHS = {32: _product(32), 64: _product(64)}
+_simd = WIDTHS[simd.VECTOR_BYTES]
 
 
 # (inputs used, outputs used, rows of M, columns of M): the kernels' padded shapes, a tail past
 # the last whole block of 32, fewer than four inputs, fewer outputs than one block, none at all,
-# wide blocks (8 vectors: 64 float32 outputs) followed by a block of 32 and a tail
+# wide blocks (8 vectors) followed by narrower blocks and a tail, at either vector width
 SHAPES = [(92, 64, 92, 64), (94, 32, 94, 32), (60, 96, 60, 96), (93, 40, 95, 45), (3, 37, 4, 37), (1, 5, 1, 8),
           (0, 32, 2, 32), (7, 0, 7, 32), (20, 136, 20, 136)]
 
 
+@pytest.mark.parametrize("vector_bytes", sorted(WIDTHS))
 @pytest.mark.parametrize("dtype, storage", [(np.float64, np.float64), (np.float32, np.float32), (np.float64, np.float32)])
-def test_acc_vec_mat_is_the_plain_loop_to_the_bit(dtype, storage):
+def test_acc_vec_mat_is_the_plain_loop_to_the_bit(dtype, storage, vector_bytes):
     rng = np.random.default_rng(0)
     for n_in, n_out, rows, cols in SHAPES:
         v = rng.normal(size=max(rows, 1)).astype(dtype)
@@ -53,9 +64,23 @@ def test_acc_vec_mat_is_the_plain_loop_to_the_bit(dtype, storage):
         out = rng.normal(size=cols).astype(dtype)
         ref, got = out.copy(), out.copy()
         _loop(v, M.astype(dtype), ref, n_in, n_out)  # float32 storage widened beforehand: exact
-        _simd(v, M, got, n_in, n_out)
+        WIDTHS[vector_bytes](v, M, got, n_in, n_out)
         assert np.array_equal(ref, got), (n_in, n_out, dtype, storage)
         assert np.array_equal(got[n_out:], out[n_out:])  # nothing past n_out is touched
+
+
+def test_the_kernels_vectors_are_the_cpus_widest(monkeypatch):
+    assert simd.VECTOR_BYTES == simd.host_vector_bytes() in (32, 64)
+    monkeypatch.setattr(nb.config, "CPU_NAME", None)
+    monkeypatch.setattr(nb.config, "CPU_FEATURES", "+avx,+avx2,+fma,+avx512f")
+    assert simd.host_vector_bytes() == 64
+    monkeypatch.setattr(nb.config, "CPU_FEATURES", "+avx,+avx2,+fma,-avx512f")
+    assert simd.host_vector_bytes() == 32
+    monkeypatch.setattr(nb.config, "CPU_NAME", "generic")  # a target named without its features
+    monkeypatch.setattr(nb.config, "CPU_FEATURES", None)
+    assert simd.host_vector_bytes() == 32
+    with pytest.raises(ValueError, match="vector_bytes must be 32 or 64, not 16"):
+        simd.make_acc_vec_mat(16)
 
 
 def test_acc_vec_mat_refuses_what_it_cannot_compute():

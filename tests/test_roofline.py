@@ -24,12 +24,31 @@ def test_the_multiply_adds_are_the_weight_matrices_once_per_step_each_way(config
     assert sum(macs["per_step"].values()) == entries
 
 
-def test_the_probe_measures_a_rate_and_names_the_cpu():
+def test_the_probe_measures_every_vector_width_and_names_the_cpu():
+    from torobo_sim.pvrnn.simd import host_vector_bytes
+
     for dtype in (np.float64, np.float32):
-        p = roofline.fma_peak(dtype, repeats=1, iterations=1000, accumulators=(52, 64))
-        assert p["peak_gflops"] > 0 and p["accumulators"] in (52, 64)
-    e = roofline.efficiency(1_000_000, 1e-3, 10.0)
+        p = roofline.fma_peak(dtype, repeats=1, iterations=1000, accumulators=(8, 12))
+        widths = {"256", "512"} if host_vector_bytes() == 64 else {"256"}
+        assert set(p["by_width"]) == widths and str(p["width_bits"]) in widths
+        assert p["peak_gflops"] == max(r["fma_gflops"] for r in p["by_width"].values()) > 0
+        assert p["accumulators"] in (8, 12)
+        assert p["mul_add_gflops"] == max(r["mul_add_gflops"] for r in p["by_width"].values()) > 0
+    e = roofline.efficiency(1_000_000, 1e-3, 10.0, 4.0)
     assert e["gflops"] == pytest.approx(2.0) and e["fraction_of_peak"] == pytest.approx(0.2)
+    assert e["fraction_of_mul_add_roof"] == pytest.approx(0.5)
+    assert "fraction_of_mul_add_roof" not in roofline.efficiency(1_000_000, 1e-3, 10.0)
+
+
+def test_the_probe_loops_are_fmas_and_separate_multiplies_and_adds():
+    # the same chains either way: acc <- acc a + b from 1 + 1e-3 k, summed over the K chains'
+    # first lanes; with a = 1 and b = 1e-7 the two agree to rounding, and n steps add n b
+    for fused in (True, False):
+        k = roofline._probe_kernel(32, 8, fused)
+        start = sum(1.0 + 1e-3 * j for j in range(8))
+        assert k(1000, 1.0) == pytest.approx(start + 8 * 1000 * 1e-7, rel=1e-12)
+    ir = roofline._probe_kernel(32, 8, True).inspect_llvm()
+    assert any("llvm.fma.v4f64" in text for text in ir.values())
     cpu = roofline.cpu()
     assert cpu["numba_target"] and isinstance(cpu["simd_flags"], str)
 
@@ -87,6 +106,7 @@ def test_the_side_by_side_block_applies_the_targets(tmp_path):
     assert "4.20x" in rows["Task 1 episode, float32 (x real time)"]
     assert "not met" not in rows["Task 1 episode, float32 (x real time)"]
     assert "`abc1234`" in text and "Test CPU" in text
+    assert "(a loop vectorised by LLVM, at its default width)" in text  # a record of the earlier probe
     assert "at most 5 ms per network step" in text  # the earlier float64 step, 100 / 5 = 20 ms, over 4
     assert "Even at the probed peak" not in text  # a kernel.json without its episode's ER: no bound
 
@@ -117,9 +137,14 @@ def test_another_machines_side_by_side_block_reads_its_own_record(tmp_path):
     (tmp_path / "machines" / "slow").mkdir(parents=True)
     data = _kernel_json({"float64": 1.2}, {"float64": 0.9}, {"float64": 2.0}, {"float64": 3.0})
     data["kernel"]["cpu"]["model"] = "Slow CPU"
+    # a record of the probe that knows its vector widths and measures the multiply-then-add roof
+    data["kernel"]["peak_width_bits"] = {"float64": 512, "float32": 512}
+    data["kernel"]["mul_add_roof_gflops"] = {"float64": 25.0, "float32": 50.0}
     (tmp_path / "machines" / "slow" / "kernel.json").write_text(json.dumps(data))
     here, there = docgen.render("kernel-side-by-side", tmp_path), docgen.render("kernel-side-by-side-slow", tmp_path)
     assert "Test CPU" in here and "Slow CPU" not in here
+    assert ("float32 100.0 GFLOP/s (512-bit vectors); multiply-then-add roof float64 25.0 GFLOP/s, "
+            "float32 50.0 GFLOP/s;") in there
     assert "Slow CPU" in there and "0.9 ms" in there and "1.50x the float64 before" in there
     assert f"[`docs/{tmp_path.name}/machines/slow/kernel.json`]({tmp_path.name}/machines/slow/kernel.json)" in there
     with pytest.raises(UserError, match=r"machines/none/kernel\.json: no such"):

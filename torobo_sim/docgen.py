@@ -268,7 +268,7 @@ def kernel_side_by_side(bench_dir: Path = BENCH_DIR, machine: str = "") -> str:
             f"this tree (after), alternated in one run, {k['rounds']} rounds, medians; {_cell(cpu['model'])}, "
             f"SIMD {_cell(cpu['simd_flags'] or '-')}, numba compiling for `{cpu['numba_target']}`; probed peak "
             + ", ".join(f"{p} {_num(k['peak_gflops'][p])} GFLOP/s" for p in ("float64", "float32"))
-            + f"; the episode is {k['episode_steps']:,} Task 1 steps.\n\n")
+            + _probe_note(k) + f"; the episode is {k['episode_steps']:,} Task 1 steps.\n\n")
     met = lambda ok: "met" if ok else "not met"  # noqa: E731
     precs = list(a["iteration_ms"])  # this tree's precisions; the earlier tree may lack some ("-")
     dtype_of = lambda p: k.get("peak_dtype", {}).get(p, p)  # noqa: E731 - the float type whose peak p is measured against
@@ -314,6 +314,32 @@ def kernel_side_by_side(bench_dir: Path = BENCH_DIR, machine: str = "") -> str:
     return head + _table(("figure", "before", "after", "after against before", "target"), rows) + foot + "\n"
 
 
+def _probe_note(k: dict) -> str:
+    """How a ``bench kernel`` record's peaks were probed: the vector width, and the
+    multiply-then-add roof beside them (a record from before that probe: LLVM's vectoriser, at
+    its default width)."""
+    if "peak_width_bits" not in k:
+        return " (a loop vectorised by LLVM, at its default width)"
+    widths = k["peak_width_bits"]
+    width = (f"{widths['float64']}-bit vectors" if widths["float64"] == widths["float32"]
+             else _listed(f"{widths[p]}-bit vectors ({p})" for p in ("float64", "float32")))
+    return (f" ({width}); multiply-then-add roof " + ", ".join(f"{p} {_num(k['mul_add_roof_gflops'][p])} GFLOP/s"
+                                                       for p in ("float64", "float32")))
+
+
+def _roof_cells(r: dict) -> tuple:
+    """A ``bench pvrnn`` record's roofline entry for one precision as table cells: the probed peak
+    with its vector width, the fraction of it, the multiply-then-add roof and the fraction of that
+    ("-" in a record from before that probe, whose peak is LLVM's vectoriser's at its default width)."""
+    width = f"{r['probe_width_bits']}-bit" if "probe_width_bits" in r else "vectorised loop"
+    roof = r.get("mul_add_roof_gflops")
+    return (f"{_num(r['peak_gflops'])} ({width})", f"{100 * r['fraction_of_peak']:.1f} %",
+            _num(roof) if roof else "-", f"{100 * r['fraction_of_mul_add_roof']:.1f} %" if roof else "-")
+
+
+ROOF_COLUMNS = ("probed peak GFLOP/s (vectors)", "of the peak", "multiply-then-add roof GFLOP/s", "of that roof")
+
+
 def _faster(ratio: float) -> str:
     """A time ratio (the other's time over this one's) in words: "1.25x faster" or "1.09x slower"."""
     return f"{ratio:.2f}x faster" if ratio >= 1 else f"{1 / ratio:.2f}x slower"
@@ -354,9 +380,8 @@ def pvrnn_profile(bench_dir: Path = BENCH_DIR) -> str:
             f"{_cell(cpu['simd_flags'] or '-')}, numba {cpu['numba']} compiling for `{cpu['numba_target']}`; one "
             f"iteration is {roof['macs_per_iteration']:,} multiply-adds (forward and backward, counted from the "
             "model's sizes).\n\n")
-    rows = [(p, _num(ms[p]), _num(roof[p]["gflops"]), _num(roof[p]["peak_gflops"]),
-             f"{100 * roof[p]['fraction_of_peak']:.1f} %") for p in ms]
-    t1 = _table(("precision", "ms / iteration", "GFLOP/s", "probed peak GFLOP/s", "of the peak"), rows)
+    rows = [(p, _num(ms[p]), _num(roof[p]["gflops"]), *_roof_cells(roof[p])) for p in ms]
+    t1 = _table(("precision", "ms / iteration", "GFLOP/s", *ROOF_COLUMNS), rows)
     blocks = list(prof["float64"]["blocks"])
     rows = [(b, *(f"{100 * prof[p]['blocks'][b]:.1f} % ({1e3 * ms[p] * prof[p]['blocks'][b]:.0f} us)"
                   for p in ("float64", "float32"))) for b in blocks]
@@ -385,9 +410,8 @@ def pvrnn_machines(bench_dir: Path = BENCH_DIR) -> str:
         for p in ms:
             frac = roof[p]["fraction_of_peak"]
             rows.append((f"{_cell(cpu['model'])} (`{cpu['numba_target']}`), {where}", p, _num(ms[p]),
-                         _num(roof[p]["gflops"]), _num(roof[p]["peak_gflops"]), f"{100 * frac:.1f} %",
-                         "met" if frac >= target else "not met"))
-    return _table(("machine, record", "precision", "ms / iteration", "GFLOP/s", "probed peak GFLOP/s", "of the peak",
+                         _num(roof[p]["gflops"]), *_roof_cells(roof[p]), "met" if frac >= target else "not met"))
+    return _table(("machine, record", "precision", "ms / iteration", "GFLOP/s", *ROOF_COLUMNS,
                    f">= {100 * target:.0f} % of peak"), rows)
 
 

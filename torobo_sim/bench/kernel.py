@@ -8,7 +8,8 @@ worker times one ER iteration per precision and one Task 1 episode per precision
 episode's time outside the ER kernel (``kernel_worker``'s doc). The figures are the medians over the rounds, and
 ``after / before`` ratios of those medians; the ER iteration's efficiency is its GFLOP/s
 (``roofline.er_iteration_macs``) over ``roofline.fma_peak`` in that precision, probed in this
-process once per round (the median). ``rounds_raw`` keeps every round's figures.
+process once per round (the median), and its fraction of the multiply-then-add roof probed
+beside it. ``rounds_raw`` keeps every round's figures.
 
 Give it a core of its own (``taskset -c 0 torobo-sim bench kernel``, other jobs on the other
 cores): measured on a core time-shared with another job, the other job's slices evict the L1
@@ -87,24 +88,27 @@ def run(quick: bool = False, before: str = BEFORE) -> dict:
                     figures[side].append(res)
             if k:
                 for dt in peaks:
-                    peaks[dt].append(roofline.fma_peak(getattr(np, dt))["peak_gflops"])
+                    peaks[dt].append(roofline.fma_peak(getattr(np, dt)))
             print(f"  round {k}/{rounds}" + (" (warm-up)" if not k else ""), flush=True)
     med = statistics.median
     out = {"before_revision": before, "rounds": rounds, "episode_steps": steps, "cpu": roofline.cpu(),
-           "macs_per_iteration": macs, "peak_gflops": {p: med(v) for p, v in peaks.items()},
+           "macs_per_iteration": macs, "peak_gflops": {p: med(r["peak_gflops"] for r in v) for p, v in peaks.items()},
+           "peak_width_bits": {p: max(r["width_bits"] for r in v) for p, v in peaks.items()},
+           "mul_add_roof_gflops": {p: med(r["mul_add_gflops"] for r in v) for p, v in peaks.items()},
            "peak_dtype": {p: n.dtype.__name__ for p, n in PRECISIONS.items()},
            "episode_er": {"task": task.name, "iterations_per_step": inference.iterations,
                           "window": inference.window, "macs_per_iteration": episode_macs}}
     for side in ("before", "after"):
         f = figures[side]
-        s = {"iteration_ms": {}, "fraction_of_peak": {}, "gflops": {}, "episode_x_real_time": {},
-             "episode_ms_per_step": {}, "episode_outside_er_ms_per_step": {}}
+        s = {"iteration_ms": {}, "fraction_of_peak": {}, "fraction_of_mul_add_roof": {}, "gflops": {},
+             "episode_x_real_time": {}, "episode_ms_per_step": {}, "episode_outside_er_ms_per_step": {}}
         for prec in f[0]["iteration_ms"]:  # the precisions that tree has
-            ms = med(r["iteration_ms"][prec] for r in f)
-            eff = roofline.efficiency(macs, ms / 1e3, out["peak_gflops"][out["peak_dtype"][prec]])
+            ms, dt = med(r["iteration_ms"][prec] for r in f), out["peak_dtype"][prec]
+            eff = roofline.efficiency(macs, ms / 1e3, out["peak_gflops"][dt], out["mul_add_roof_gflops"][dt])
             s["iteration_ms"][prec] = ms
             s["gflops"][prec] = eff["gflops"]
             s["fraction_of_peak"][prec] = eff["fraction_of_peak"]
+            s["fraction_of_mul_add_roof"][prec] = eff["fraction_of_mul_add_roof"]
             s["episode_x_real_time"][prec] = med(steps * NETWORK_DT / r["episode_steps_s"][prec] for r in f)
             s["episode_ms_per_step"][prec] = med(1e3 * r["episode_steps_s"][prec] / steps for r in f)
             s["episode_outside_er_ms_per_step"][prec] = med(

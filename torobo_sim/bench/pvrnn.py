@@ -131,7 +131,8 @@ def _roofline(config, T: int, iteration_ms: dict) -> dict:
         dtype = PRECISIONS[prec].dtype
         peak = peaks[dtype] = peaks.get(dtype) or roofline.fma_peak(dtype)
         out[prec] = {"peak_gflops": peak["peak_gflops"], "probe_accumulators": peak["accumulators"],
-                     **roofline.efficiency(macs["total"], ms / 1e3, peak["peak_gflops"])}
+                     "probe_width_bits": peak["width_bits"], "mul_add_roof_gflops": peak["mul_add_gflops"],
+                     **roofline.efficiency(macs["total"], ms / 1e3, peak["peak_gflops"], peak["mul_add_gflops"])}
     return out
 
 
@@ -235,7 +236,9 @@ def run(quick: bool = False) -> dict:
     roof = res["roofline"]
     print(f"roofline ({roof['cpu']['model']}, numba target {roof['cpu']['numba_target']}; "
           f"{roof['macs_per_iteration']:,} multiply-adds per iteration): " + ", ".join(
-              f"{p} {r['gflops']:.2f} GFLOP/s = {100 * r['fraction_of_peak']:.1f} % of the probed {r['peak_gflops']:.1f}"
+              f"{p} {r['gflops']:.2f} GFLOP/s = {100 * r['fraction_of_peak']:.1f} % of the probed {r['peak_gflops']:.1f} "
+              f"({r['probe_width_bits']}-bit vectors), {100 * r['fraction_of_mul_add_roof']:.1f} % of the "
+              f"multiply-then-add roof {r['mul_add_roof_gflops']:.1f}"
               for p, r in roof.items() if p in PRECISIONS))
     for prec, p in res["profile"].items():
         print(f"profile, {prec}: recurrence {100 * p['recurrence']:.0f} %, time-parallel blocks "

@@ -2,12 +2,20 @@
 speed reads as a fraction of what this CPU can do (``bench pvrnn --json``'s ``roofline``).
 
 - ``fma_peak(dtype)``: the sustained multiply-add rate of one core, probed with a compiled,
-  register-resident loop of independent FMAs (``acc[j] = acc[j] * a + b`` over K accumulators,
-  vectorised at the SIMD width numba compiles for this CPU, FMA contraction allowed). Several K
-  are tried (too few accumulators leave the FMA units waiting on latency or are compiled to
-  scalar code, too many spill registers); the best repeat of the best K is the peak. It is a
-  measured roof, not the data sheet's: on a loaded or throttled core it is lower, which is the point of measuring it in the
-  same run as the kernel.
+  register-resident loop of independent vector FMAs (``acc_k = fma(acc_k, a, b)`` over K vector
+  accumulators, written in LLVM vector IR so that the vector width is the probe's, not the
+  vectoriser's). Every width the CPU has is probed: 256 bits (AVX2), and 512 bits where it
+  has AVX-512F (LLVM's own vectoriser stays at 256 bits on such cores, and a Skylake-class
+  core with two 512-bit FMA units does nearly twice as much at 512). The peak is the best rate
+  of any width and K: too few accumulators leave the FMA units waiting on latency, too many
+  spill registers. It is a measured roof, not the data sheet's: on a loaded or throttled core it
+  is lower (and AVX-512's lower clock is in it), which is the point of measuring it in the same
+  run as the kernel.
+- the **multiply-then-add roof** beside it: the same loop with a separate multiply and add
+  (``acc_k = acc_k * a + b``, rounded twice). The float64 reference numerics may not fuse the
+  two (a fused multiply-add rounds once, so it changes the bits), so this is the roof of
+  every bit-exact kernel here. On a core whose FMA units also do every plain multiply and add
+  (Skylake) it is about half the FMA peak.
 - ``er_iteration_macs(config, T)``: the multiply-adds of one ER iteration (forward and backward
   with respect to A; Adam's element-wise update is not multiply-adds), counted from the
   model's sizes.
@@ -20,11 +28,17 @@ import platform
 import time
 
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
-# K tried by the probe. Measured on a Zen 3 core (AVX2, 16 vector registers): K = 52 doubles
-# (13 registers of accumulators, 2 for a and b) reaches the FMA units' rate, K = 64 spills (half
-# the rate), and K below about 50 is unrolled into scalar code; float32 peaks near K = 64-112.
-ACCUMULATORS = (48, 52, 56, 60, 64, 96, 104, 112, 128)
+from torobo_sim.pvrnn.simd import host_vector_bytes, splat
+
+# K (vector registers of accumulators) tried by the probe: an FMA's latency (4-5 cycles) times
+# the FMA units (2) needs 8-10 in flight; AVX2 has 16 registers and AVX-512 32, so the larger K
+# spill on the one and not the other
+ACCUMULATORS = (8, 10, 12, 16, 20, 24)
 PROBE_ITERATIONS = 1_000_000
 SIMD_FLAGS = ("sse4_2", "avx", "avx2", "fma", "avx512f", "avx512dq", "avx512bw", "avx512vl", "avx512_vnni",
               "avx512_bf16", "amx_tile", "neon", "asimd", "sve")
@@ -32,37 +46,75 @@ SIMD_FLAGS = ("sse4_2", "avx", "avx2", "fma", "avx512f", "avx512dq", "avx512bw",
 _KERNELS: dict = {}
 
 
-def _probe_kernel(K: int):
-    """The compiled FMA loop over ``K`` accumulators (one per K, compiled on first use)."""
-    if K not in _KERNELS:
+def widths() -> tuple:
+    """The vector widths probed, in bytes: 32, and 64 where numba's target has AVX-512F."""
+    return (32, 64) if host_vector_bytes() == 64 else (32,)
+
+
+def _probe_kernel(vector_bytes: int, K: int, fused: bool):
+    """The compiled loop over ``K`` vector accumulators of ``vector_bytes`` bytes, FMAs or a
+    multiply then an add (one kernel per combination, compiled on first use)."""
+    key = (vector_bytes, K, fused)
+    if key not in _KERNELS:
         import numba as nb
 
-        @nb.njit(fastmath={"contract"}, nogil=True)
-        def kernel(n, a, b, init):
-            acc = init.copy()  # distinct starting values: no two chains may be merged
-            for _ in range(n):
-                for j in range(K):
-                    acc[j] = acc[j] * a + b
-            return acc.sum()
+        @intrinsic
+        def chains(typingctx, n, a):
+            def codegen(context, builder, sig, args):
+                ft = context.get_data_type(sig.args[1])
+                lanes = vector_bytes // context.get_abi_sizeof(ft)
+                vt = ir.VectorType(ft, lanes)
+                fma = cgutils.get_or_insert_function(builder.module, ir.FunctionType(vt, [vt, vt, vt]),
+                                                     f"llvm.fma.v{lanes}{'f64' if lanes * 8 == vector_bytes else 'f32'}")
+                av = splat(builder, vt, args[1])
+                bv = splat(builder, vt, builder.fmul(args[1], ir.Constant(ft, 1e-7)))
+                accs = [cgutils.alloca_once(builder, vt) for _ in range(K)]  # promoted to registers
+                for k, p in enumerate(accs):  # distinct starting values: no two chains may be merged
+                    builder.store(splat(builder, vt, ir.Constant(ft, 1.0 + 1e-3 * k)), p)
+                with cgutils.for_range(builder, args[0]):
+                    for p in accs:
+                        x = builder.load(p)
+                        builder.store(builder.call(fma, [x, av, bv]) if fused
+                                      else builder.fadd(builder.fmul(x, av), bv), p)
+                total = ir.Constant(ft, 0.0)
+                for p in accs:
+                    total = builder.fadd(total, builder.extract_element(builder.load(p), ir.Constant(ir.IntType(32), 0)))
+                return total
+            return a(types.intp, a), codegen
 
-        _KERNELS[K] = kernel
-    return _KERNELS[K]
+        @nb.njit(nogil=True)
+        def kernel(n, a):
+            return chains(n, a)
+
+        _KERNELS[key] = kernel
+    return _KERNELS[key]
 
 
 def fma_peak(dtype=np.float64, repeats: int = 7, iterations: int = PROBE_ITERATIONS,
              accumulators=ACCUMULATORS) -> dict:
     """One core's probed peak in ``dtype``: GFLOP/s (an FMA counts 2 flops), the best over
-    ``repeats`` of the best accumulator count of ``accumulators``."""
-    dt = np.dtype(dtype).type
-    a, b = dt(0.999999), dt(1e-7)
-    rates = {}
-    for K in accumulators:
-        k, init = _probe_kernel(K), (1.0 + 1e-3 * np.arange(K)).astype(dt)
-        k(10, a, b, init)  # compile for this dtype
-        best = min(_timed(k, iterations, a, b, init) for _ in range(repeats))
-        rates[K] = 2.0 * K * iterations / best / 1e9
-    K = max(rates, key=rates.get)
-    return {"peak_gflops": rates[K], "accumulators": K, "gflops_by_accumulators": {str(k): v for k, v in rates.items()}}
+    ``repeats`` of the best width and accumulator count; beside it the best multiply-then-add
+    rate (the bit-exact kernels' roof), and both per width."""
+    dt = np.dtype(dtype)
+    a = dt.type(0.999999)
+    by_width = {}
+    for vb in widths():
+        lanes = vb // dt.itemsize
+        row = {}
+        for fused, name in ((True, "fma"), (False, "mul_add")):
+            rates = {}
+            for K in accumulators:
+                k = _probe_kernel(vb, K, fused)
+                k(10, a)  # compile for this dtype
+                best = min(_timed(k, iterations, a) for _ in range(repeats))
+                rates[K] = 2.0 * K * lanes * iterations / best / 1e9
+            K = max(rates, key=rates.get)
+            row[f"{name}_gflops"], row[f"{name}_accumulators"] = rates[K], K
+        by_width[str(8 * vb)] = row
+    width = max(by_width, key=lambda w: by_width[w]["fma_gflops"])
+    return {"peak_gflops": by_width[width]["fma_gflops"], "width_bits": int(width),
+            "accumulators": by_width[width]["fma_accumulators"],
+            "mul_add_gflops": max(r["mul_add_gflops"] for r in by_width.values()), "by_width": by_width}
 
 
 def _timed(kernel, *args) -> float:
@@ -89,10 +141,14 @@ def er_iteration_macs(config, T: int) -> dict:
             "per_step": {"recurrence": drive, "prior": prior, "output": x * d[0]}}
 
 
-def efficiency(macs: int, seconds: float, peak_gflops: float) -> dict:
-    """Achieved GFLOP/s = 2 * macs / seconds / 1e9 and its fraction of the probed peak."""
+def efficiency(macs: int, seconds: float, peak_gflops: float, mul_add_gflops: float | None = None) -> dict:
+    """Achieved GFLOP/s = 2 * macs / seconds / 1e9, its fraction of the probed peak and, given
+    the multiply-then-add roof, its fraction of that."""
     gflops = 2.0 * macs / seconds / 1e9
-    return {"gflops": gflops, "fraction_of_peak": gflops / peak_gflops}
+    out = {"gflops": gflops, "fraction_of_peak": gflops / peak_gflops}
+    if mul_add_gflops:
+        out["fraction_of_mul_add_roof"] = gflops / mul_add_gflops
+    return out
 
 
 def cpu() -> dict:

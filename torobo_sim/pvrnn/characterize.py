@@ -45,7 +45,8 @@ DEFAULT = {"iterations": 30, "lr": 0.03}  # the shipped task files' [inference]
 SCORED = slice(100, 300)             # the steps every figure is taken over
 INPUTS = tuple(f"models/{m}" for m in SCALE_MODELS) + (
     "torobo_sim/pvrnn/characterize.py", "torobo_sim/pvrnn/inference.py", "torobo_sim/pvrnn/fast.py",
-    "torobo_sim/pvrnn/model.py", "torobo_sim/motion/primitives.py")
+    "torobo_sim/pvrnn/simd.py", "torobo_sim/pvrnn/libm_exp.py", "torobo_sim/pvrnn/model.py",
+    "torobo_sim/motion/primitives.py")
 
 
 def input_hashes(root: Path = ROOT) -> dict[str, str]:

@@ -2,7 +2,8 @@
 window, gradients w.r.t. the window's A only (weights frozen), preallocated buffers; generic in
 the float type: float64 (the reference numerics) or float32 (``Weights.from_model(model, dtype)``,
 docs/fast_path.md, "float32"), every constant taken in the type of the arrays it meets; and in
-float64 in the exp they call: libm's (the reference) or the vectorising polynomial ``_exp64``
+float64 in the exp they call: the C library's, bit for bit (the reference; ``pvrnn/libm_exp.py``
+computes it in vector registers where a loop allows) or the vectorising polynomial ``_exp64``
 (``Weights.ex``, docs/fast_path.md, "float64 with a polynomial exp").
 
 The maths is exactly ``model.py``: the same equations with the same operations in the same
@@ -45,6 +46,7 @@ from numba import types
 from numba.extending import intrinsic, overload
 
 from torobo_sim import kernel_cache
+from torobo_sim.pvrnn import libm_exp
 from torobo_sim.pvrnn.simd import acc_vec_mat as _acc_vec_mat  # out += v @ M, outputs in registers
 
 NJ = dict(cache=True, fastmath=False, nogil=True, boundscheck=False, error_model="numpy")
@@ -68,7 +70,8 @@ def _padded(M: np.ndarray) -> np.ndarray:
 
 
 class LibmExp(NamedTuple):
-    """The kernels' exp is libm's ``exp`` in float64: the reference numerics."""
+    """The kernels' exp is the C library's ``exp`` in float64, bit for bit (``libm_exp``): the
+    reference numerics."""
 
 
 class PolyExp(NamedTuple):
@@ -325,18 +328,23 @@ def _exp64(x):
 
 
 def _exp(x, ex):
-    """exp in x's precision: for float64 libm's (``ex`` LIBM, the reference numerics) or
-    ``_exp64`` (``ex`` POLY); ``_exp32`` for float32 whatever ``ex``."""
+    """exp in x's precision: for float64 the C library's, bit for bit (``ex`` LIBM, the reference
+    numerics: ``libm_exp.exp``, inlined) or ``_exp64`` (``ex`` POLY); ``_exp32`` for float32
+    whatever ``ex``."""
     return math.exp(x)
+
+
+def _poly(ex) -> bool:
+    return isinstance(ex, types.BaseNamedTuple) and ex.instance_class is PolyExp
 
 
 @overload(_exp, inline="always")
 def _exp_impl(x, ex):
     if x == types.float32:
         return lambda x, ex: _exp32(x)
-    if isinstance(ex, types.BaseNamedTuple) and ex.instance_class is PolyExp:
+    if _poly(ex):
         return lambda x, ex: _exp64(x)
-    return lambda x, ex: math.exp(x)
+    return lambda x, ex: libm_exp.exp(x)
 
 
 @nb.njit(**INLINE)
@@ -348,11 +356,29 @@ def _tanh(x, one, ex):
     return one - two / (one + _exp(two * x, ex))
 
 
-@nb.njit(**INLINE)
 def _tanh_row(h, d, n, one, ex):
-    """d[:n] = tanh(h[:n]) (one loop of its own, so that it vectorises where exp does)."""
+    """d[:n] = tanh(h[:n]) (``d`` may be ``h``), each element ``_tanh``'s operations: one loop of
+    its own, so that it vectorises where exp does; for float64 with the C library's exp (LIBM),
+    the row's exps first (``libm_exp.exp_row``, in vector registers) and then the rest of tanh
+    (a loop that vectorises), the same operations on the same values."""
     for i in range(n):
         d[i] = _tanh(h[i], one, ex)
+
+
+@overload(_tanh_row, inline="always")
+def _tanh_row_impl(h, d, n, one, ex):
+    if isinstance(h, types.Array) and h.dtype == types.float64 and not _poly(ex):
+        def rows(h, d, n, one, ex):
+            two = one + one
+            libm_exp.exp_row(h, d, n, two)  # d = exp(2 h)
+            for i in range(n):
+                d[i] = one - two / (one + d[i])
+        return rows
+
+    def elementwise(h, d, n, one, ex):
+        for i in range(n):
+            d[i] = _tanh(h[i], one, ex)
+    return elementwise
 
 
 @nb.njit(**INLINE)
