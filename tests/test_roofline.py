@@ -124,9 +124,24 @@ def test_the_side_by_side_block_bounds_the_episode_by_the_roofline(tmp_path):
     assert "with ER taking no time at all, at most 6.67x (float64) and 6.67x (float32)" in text
     assert "25 iterations on a 100-step window (1,000,000 multiply-adds each)" in text
     assert "The 4x target lies within the at-peak bound." in text  # 4 < 5.71
+    assert "multiply-then-add roof" not in text  # a record from before that roof: no such bound
+    # the bound at the multiply-then-add roof: 25 x 2 MFLOP at 25 GFLOP/s = 2 ms (float64), at 50
+    # GFLOP/s 1 ms (float32): 20 / 5 = 4x and 20 / 4 = 5x
+    data["kernel"]["mul_add_roof_gflops"] = {"float64": 25.0, "float32": 50.0}
+    data["kernel"]["peak_width_bits"] = {"float64": 256, "float32": 256}
+    (tmp_path / "kernel.json").write_text(json.dumps(data))
+    text = docgen.render("kernel-side-by-side", tmp_path)
+    assert "at the multiply-then-add roof" in text and "at most 4.00x (float64) and 5.00x (float32)" in text
+    assert text.rstrip().endswith("the 4x target lies within it in every precision.")
+    data["kernel"]["mul_add_roof_gflops"] = {"float64": 20.0, "float32": 50.0}  # float64: 2.5 ms, 20 / 5.5 < 4
+    (tmp_path / "kernel.json").write_text(json.dumps(data))
+    assert docgen.render("kernel-side-by-side", tmp_path).rstrip().endswith("the 4x target lies within it in float32 only.")
+    data["kernel"]["mul_add_roof_gflops"] = {"float64": 2.5, "float32": 5.0}
     data["kernel"]["peak_gflops"] = {"float64": 5.0, "float32": 10.0}  # ER at peak: 10 and 5 ms: 1.54x, 2.5x
     (tmp_path / "kernel.json").write_text(json.dumps(data))
-    assert "above the at-peak bound in every precision" in docgen.render("kernel-side-by-side", tmp_path)
+    text = docgen.render("kernel-side-by-side", tmp_path)
+    assert "above the at-peak bound in every precision" in text
+    assert text.rstrip().endswith("the 4x target lies above that bound in every precision.")
 
 
 def test_another_machines_side_by_side_block_reads_its_own_record(tmp_path):

@@ -311,7 +311,23 @@ def kernel_side_by_side(bench_dir: Path = BENCH_DIR, machine: str = "") -> str:
         foot += (f" The {goal['episode_ratio']:g}x target lies "
                  + ("above the at-peak bound in every precision: no ER kernel alone can reach it."
                     if goal["episode_ratio"] > best else "within the at-peak bound."))
+        roof = k.get("mul_add_roof_gflops")
+        if roof:  # the bound for a kernel that keeps its bits (a record from before this roof: none)
+            exact = {p: episode_bound(b["episode_ms_per_step"]["float64"], a["episode_outside_er_ms_per_step"][p],
+                                      er["iterations_per_step"], er["macs_per_iteration"], roof[dtype_of(p)])["at_peak"]
+                     for p in precs}
+            foot += (" With an ER iteration at the multiply-then-add roof (the most a kernel without fused "
+                     "multiply-adds, as the bit-exact ones are, can do), at most "
+                     + _listed(f"{exact[p]:.2f}x ({p})" for p in exact) + f": the {goal['episode_ratio']:g}x target lies "
+                     + _within(precs, [p for p in precs if exact[p] >= goal["episode_ratio"]]) + ".")
     return head + _table(("figure", "before", "after", "after against before", "target"), rows) + foot + "\n"
+
+
+def _within(precs: list, reach: list) -> str:
+    """Which of ``precs`` a bound lets reach a target (``reach``), in words."""
+    if not reach:
+        return "above that bound in every precision"
+    return "within it in every precision" if len(reach) == len(precs) else f"within it in {_listed(reach)} only"
 
 
 def _probe_note(k: dict) -> str:
