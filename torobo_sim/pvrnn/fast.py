@@ -329,7 +329,7 @@ def _exp64(x):
 
 def _exp(x, ex):
     """exp in x's precision: for float64 the C library's, bit for bit (``ex`` LIBM, the reference
-    numerics: ``libm_exp.exp``, inlined) or ``_exp64`` (``ex`` POLY); ``_exp32`` for float32
+    numerics: ``libm_exp.exp``) or ``_exp64`` (``ex`` POLY); ``_exp32`` for float32
     whatever ``ex``."""
     return math.exp(x)
 

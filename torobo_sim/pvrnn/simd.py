@@ -14,9 +14,9 @@ then the remaining rows one at a time, out_i = out_i + M[j,i] v_j; separate mult
 (no FMA contraction). The plain loop kept ``out`` in memory (LLVM cannot prove that it does not
 alias ``M``), so every pass loaded and stored it; here a block of outputs is held in vector
 registers from the first input row to the last: blocks of ``WIDE_VECTORS`` vectors while they
-fit the outputs, then of 4, 2 and 1 vectors for what is left, then one output at a time. How the outputs are
-split into blocks does not change any output's operations; wider blocks load each input row's
-value fewer times (timed by `bench kernel`, docs/fast_path.md).
+fit the outputs, then of 4, 2 and 1 vectors for what is left, then one output at a time. How
+the outputs are split into blocks does not change any output's operations; wider blocks load
+each input row's value fewer times (timed by `bench kernel`, docs/fast_path.md).
 
 The vectors are as wide as the CPU's widest registers (``VECTOR_BYTES``): 512 bits (8 float64
 or 16 float32 lanes) where it has AVX-512F, else 256 bits (AVX2). Each lane does its output's
