@@ -58,10 +58,10 @@ except that the ``task-fields`` block imports the modules that hold the tables a
 from __future__ import annotations
 
 import json
-import re
 from pathlib import Path
 
 from torobo_sim import paths
+from torobo_sim.analysis.blocks import BLOCK  # a generated block: the one pattern, shared with the studies' blocks
 from torobo_sim.errors import UserError
 
 BENCH_DIR = paths.ROOT / "docs" / "benchmarks"
@@ -95,8 +95,6 @@ KERNEL_ROWS = (
 # bench kernel's targets: the ER iteration's fraction of this core's probed peak, per precision,
 # and the recommended setting's Task 1 episode over the earlier revision's float64 one
 KERNEL_TARGETS = {"fraction_of_peak": 0.20, "episode_ratio": 4.0}
-BLOCK = re.compile(r"(<!-- generated: (?P<name>[\w-]+) -->\n)(?P<body>.*?)(<!-- end generated: (?P=name) -->)",
-                   re.S)
 
 
 def doc_files(root: Path = paths.ROOT) -> list[Path]:
