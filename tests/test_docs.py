@@ -172,8 +172,9 @@ def test_baseline_table_marks_what_caught_each_planted_change(tmp_path):
 def test_every_benchmark_table_has_its_file():
     for path in docgen.doc_files():
         for m in docgen.BLOCK.finditer(path.read_text()):
-            if m.group("name").startswith("bench-"):
-                assert (docgen.BENCH_DIR / f"{m.group('name')[6:]}.json").is_file()
+            if m.group("name").startswith("bench-"):  # bench-SUITE or bench-SUITE-MACHINE
+                suite, where = docgen.bench_block(m.group("name"))
+                assert (where / f"{suite}.json").is_file(), m.group("name")
 
 
 def test_readme_is_short_and_keeps_the_quick_start():
@@ -207,3 +208,19 @@ def test_nothing_points_outside_the_repository():
     args = ["git", "grep", "-n", "-I"] + [a for p in patterns for a in ("-e", p)]
     out = subprocess.run(args, cwd=ROOT, capture_output=True, text=True)
     assert out.stdout == ""
+
+
+def test_a_benchmark_of_another_machine_is_its_own_block(tmp_path):
+    """``bench-SUITE-MACHINE``: every figure of ``machines/MACHINE/SUITE.json``, linked; a machine
+    without that record is one line naming the file."""
+    bench = tmp_path / "benchmarks"
+    (bench / "machines" / "slow").mkdir(parents=True)
+    (bench / "interact.json").write_text(json.dumps({"interact": {"float64": {"achieved_hz": 10.0}}}))
+    (bench / "machines" / "slow" / "interact.json").write_text(json.dumps({"interact": {"float64": {"achieved_hz": 9.5}}}))
+    here = docgen.render("bench-interact", bench)
+    there = docgen.render("bench-interact-slow", bench)
+    assert here.startswith("From [`docs/benchmarks/interact.json`](benchmarks/interact.json):")
+    assert there.startswith("From [`docs/benchmarks/machines/slow/interact.json`](benchmarks/machines/slow/interact.json):")
+    assert "| `float64.achieved_hz` | 9.5 |" in there and "| `float64.achieved_hz` | 10.0 |" in here
+    with pytest.raises(docgen.UserError, match=r"machines/none/interact\.json"):
+        docgen.render("bench-interact-none", bench)

@@ -222,11 +222,21 @@ def _bench(suite: str, bench_dir: Path) -> dict:
     return data[suite]
 
 
-def bench_table(suite: str, bench_dir: Path = BENCH_DIR) -> str:
-    """One benchmark's figures: every scalar of its ``--json`` output, key by key."""
-    rows = [(f"`{key}`", _num(value)) for key, value in _leaves(_bench(suite, bench_dir))]
-    return (f"From [`docs/benchmarks/{suite}.json`](benchmarks/{suite}.json):\n\n"
-            + _table(("figure", "value"), rows))
+def bench_block(name: str, bench_dir: Path = BENCH_DIR) -> tuple[str, Path]:
+    """The suite and the record's folder of a ``bench-SUITE`` block (``bench_dir``) or of a
+    ``bench-SUITE-MACHINE`` one (``bench_dir/machines/MACHINE``: the same benchmark run on
+    another machine); suite names have no hyphen."""
+    suite, _, machine = name[len("bench-"):].partition("-")
+    return suite, (bench_dir / "machines" / machine if machine else bench_dir)
+
+
+def bench_table(suite: str, bench_dir: Path = BENCH_DIR, where: Path | None = None) -> str:
+    """One benchmark's figures: every scalar of its ``--json`` output, key by key, from
+    ``where/SUITE.json`` (default ``bench_dir``; ``bench_block``)."""
+    where = bench_dir if where is None else where
+    rows = [(f"`{key}`", _num(value)) for key, value in _leaves(_bench(suite, where))]
+    rel = (where / f"{suite}.json").relative_to(bench_dir.parent).as_posix()
+    return f"From [`docs/{rel}`]({rel}):\n\n" + _table(("figure", "value"), rows)
 
 
 def kernel_table(bench_dir: Path = BENCH_DIR) -> str:
@@ -707,7 +717,8 @@ def render(name: str, bench_dir: Path = BENCH_DIR) -> str:
     if name.startswith("kernel-side-by-side-"):
         return kernel_side_by_side(bench_dir, name[len("kernel-side-by-side-"):])
     if name.startswith("bench-"):
-        return bench_table(name[len("bench-"):], bench_dir)
+        suite, where = bench_block(name, bench_dir)
+        return bench_table(suite, bench_dir, where)
     if name.startswith("model-cards-"):
         return model_cards_table(name[len("model-cards-"):])
     if name.startswith("weights-norm-"):
@@ -715,6 +726,7 @@ def render(name: str, bench_dir: Path = BENCH_DIR) -> str:
     raise UserError(f"unknown generated block {name!r}: expected commands, command-usage, step-fields, states-fields, "
                     "task-fields, kernel-before-after, kernel-side-by-side, study-sizes, pvrnn-profile, pvrnn-machines, calibration-human, "
                     "calibration-regulation, baseline-planted, robot-characterization, er-characterization, bench-SUITE, "
+                    "bench-SUITE-MACHINE, "
                     "kernel-side-by-side-MACHINE, model-cards-DATA or weights-norm-DATA")
 
 

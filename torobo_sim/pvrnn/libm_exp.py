@@ -185,7 +185,8 @@ def _exp_blocks_ir(context, builder, sig, args, L):
         for k in range(L):  # the table, lane by lane
             j = builder.extract_element(idx, lane(k))
             tail = builder.insert_element(tail, builder.load(builder.gep(ta.data, [j])), lane(k))
-            sbits = builder.insert_element(sbits, builder.load(builder.gep(ta.data, [builder.add(j, ir.Constant(i64, 1))])), lane(k))
+            j1 = builder.add(j, ir.Constant(i64, 1))
+            sbits = builder.insert_element(sbits, builder.load(builder.gep(ta.data, [j1])), lane(k))
         scale = builder.bitcast(builder.add(sbits, builder.shl(ki, ci(52 - TABLE_BITS))), vd)
         tail = builder.bitcast(tail, vd)
         r2 = builder.fmul(r, r)
