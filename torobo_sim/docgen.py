@@ -222,12 +222,24 @@ def _bench(suite: str, bench_dir: Path) -> dict:
     return data[suite]
 
 
+def _records(bench_dir: Path, machine: str = "") -> Path:
+    """The folder of this machine's benchmark records (``bench_dir``) or of another machine's,
+    ``bench_dir/machines/MACHINE``."""
+    return bench_dir / "machines" / machine if machine else bench_dir
+
+
+def _link(record: Path, bench_dir: Path) -> str:
+    """A Markdown link to a record under ``bench_dir``, from a page in ``bench_dir``'s parent."""
+    rel = record.relative_to(bench_dir.parent).as_posix()
+    return f"[`docs/{rel}`]({rel})"
+
+
 def bench_block(name: str, bench_dir: Path = BENCH_DIR) -> tuple[str, Path]:
     """The suite and the record's folder of a ``bench-SUITE`` block (``bench_dir``) or of a
     ``bench-SUITE-MACHINE`` one (``bench_dir/machines/MACHINE``: the same benchmark run on
     another machine); suite names have no hyphen."""
     suite, _, machine = name[len("bench-"):].partition("-")
-    return suite, (bench_dir / "machines" / machine if machine else bench_dir)
+    return suite, _records(bench_dir, machine)
 
 
 def bench_table(suite: str, bench_dir: Path = BENCH_DIR, where: Path | None = None) -> str:
@@ -235,8 +247,7 @@ def bench_table(suite: str, bench_dir: Path = BENCH_DIR, where: Path | None = No
     ``where/SUITE.json`` (default ``bench_dir``; ``bench_block``)."""
     where = bench_dir if where is None else where
     rows = [(f"`{key}`", _num(value)) for key, value in _leaves(_bench(suite, where))]
-    rel = (where / f"{suite}.json").relative_to(bench_dir.parent).as_posix()
-    return f"From [`docs/{rel}`]({rel}):\n\n" + _table(("figure", "value"), rows)
+    return f"From {_link(where / f'{suite}.json', bench_dir)}:\n\n" + _table(("figure", "value"), rows)
 
 
 def kernel_table(bench_dir: Path = BENCH_DIR) -> str:
@@ -267,12 +278,11 @@ def kernel_side_by_side(bench_dir: Path = BENCH_DIR, machine: str = "") -> str:
     the ER iteration before and after, its fraction of the probed peak against
     ``KERNEL_TARGETS``, and the Task 1 episode as a multiple of real time and of the earlier
     revision's float64 episode."""
-    where = bench_dir / "machines" / machine if machine else bench_dir
+    where = _records(bench_dir, machine)
     k = _bench("kernel", where)
     b, a, goal = k["before"], k["after"], KERNEL_TARGETS
     cpu = k["cpu"]
-    rel = (where / "kernel.json").relative_to(bench_dir.parent).as_posix()
-    head = (f"From [`docs/{rel}`]({rel}): revision `{k['before_revision']}` (before) and "
+    head = (f"From {_link(where / 'kernel.json', bench_dir)}: revision `{k['before_revision']}` (before) and "
             f"this tree (after), alternated in one run, {k['rounds']} rounds, medians; {_cell(cpu['model'])}, "
             f"SIMD {_cell(cpu['simd_flags'] or '-')}, numba compiling for `{cpu['numba_target']}`; probed peak "
             + ", ".join(f"{p} {_num(k['peak_gflops'][p])} GFLOP/s" for p in ("float64", "float32"))
