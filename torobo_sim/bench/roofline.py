@@ -33,7 +33,7 @@ from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-from torobo_sim.pvrnn.simd import host_vector_bytes, splat
+from torobo_sim.pvrnn.simd import host_vector_bytes, llvm_fma, splat
 
 # K (vector registers of accumulators) tried by the probe: an FMA's latency (4-5 cycles) times
 # the FMA units (2) needs 8-10 in flight; AVX2 has 16 registers and AVX-512 32, so the larger K
@@ -64,8 +64,7 @@ def _probe_kernel(vector_bytes: int, K: int, fused: bool):
                 ft = context.get_data_type(sig.args[1])
                 lanes = vector_bytes // context.get_abi_sizeof(ft)
                 vt = ir.VectorType(ft, lanes)
-                fma = cgutils.get_or_insert_function(builder.module, ir.FunctionType(vt, [vt, vt, vt]),
-                                                     f"llvm.fma.v{lanes}{'f64' if lanes * 8 == vector_bytes else 'f32'}")
+                fma = llvm_fma(builder, vt)
                 av = splat(builder, vt, args[1])
                 bv = splat(builder, vt, builder.fmul(args[1], ir.Constant(ft, 1e-7)))
                 accs = [cgutils.alloca_once(builder, vt) for _ in range(K)]  # promoted to registers

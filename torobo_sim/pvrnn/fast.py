@@ -41,13 +41,13 @@ from typing import NamedTuple
 
 import numba as nb
 import numpy as np
-from llvmlite import ir as llvm_ir
 from numba import types
-from numba.extending import intrinsic, overload
+from numba.extending import overload
 
 from torobo_sim import kernel_cache
 from torobo_sim.pvrnn import libm_exp
 from torobo_sim.pvrnn.simd import acc_vec_mat as _acc_vec_mat  # out += v @ M, outputs in registers
+from torobo_sim.pvrnn.simd import bitcast as _bitcast  # a float's IEEE bits and back
 
 NJ = dict(cache=True, fastmath=False, nogil=True, boundscheck=False, error_model="numpy")
 INLINE = dict(cache=True, fastmath=False, inline="always", error_model="numpy")
@@ -249,22 +249,6 @@ def _hand_back(a, win: Window) -> None:
 # ---------------------------------------------------------------- helpers
 
 
-# A float's IEEE bits and back, as LLVM bitcasts (which vectorise): int32 <-> float32, int64 <-> float64.
-_BITCASTS = {types.int32: (types.float32, llvm_ir.FloatType()), types.int64: (types.float64, llvm_ir.DoubleType()),
-             types.float32: (types.int32, llvm_ir.IntType(32)), types.float64: (types.int64, llvm_ir.IntType(64))}
-
-
-@intrinsic
-def _bitcast(typingctx, v):
-    """The float whose IEEE bits are the integer ``v``, or the bits of the float ``v`` as an
-    integer of its width (``_BITCASTS``)."""
-    if v not in _BITCASTS:
-        return None
-    to, llvm_to = _BITCASTS[v]
-
-    def codegen(context, builder, sig, args):
-        return builder.bitcast(args[0], llvm_to)
-    return to(v), codegen
 
 
 _F = np.float32

@@ -48,7 +48,7 @@ from numba.core import cgutils
 from numba.extending import intrinsic
 
 from torobo_sim import kernel_cache
-from torobo_sim.pvrnn.simd import VECTOR_BYTES, splat
+from torobo_sim.pvrnn.simd import VECTOR_BYTES, bitcast, llvm_fma, splat
 
 TABLE_BITS = 7
 N = 1 << TABLE_BITS
@@ -87,31 +87,19 @@ TAB = table()
 
 @intrinsic
 def _fma(typingctx, a, b, c):
-    """a * b + c rounded once (LLVM's ``llvm.fma.f64``: one instruction with FMA, else libm's fma)."""
+    """a * b + c rounded once (``simd.llvm_fma``)."""
     if not (a == b == c == types.float64):
         return None
 
     def codegen(context, builder, sig, args):
-        d = ir.DoubleType()
-        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(d, [d, d, d]), "llvm.fma.f64")
-        return builder.call(fn, args)
+        return builder.call(llvm_fma(builder, ir.DoubleType()), args)
     return types.float64(a, b, c), codegen
-
-
-@intrinsic
-def _bits(typingctx, v):
-    """The IEEE bits of a float64 as an int64, or the float64 of an int64's bits."""
-    if v == types.float64:
-        return types.int64(v), lambda context, builder, sig, args: builder.bitcast(args[0], ir.IntType(64))
-    if v == types.int64:
-        return types.float64(v), lambda context, builder, sig, args: builder.bitcast(args[0], ir.DoubleType())
-    return None
 
 
 @nb.njit(**_NUMERICS)
 def is_special(x):
     """Whether glibc's exp takes one of its other branches for ``x``: |x| < 2^-54, |x| >= 512, inf, NaN."""
-    top = (_bits(x) >> 52) & 0x7FF
+    top = (bitcast(x) >> 52) & 0x7FF
     return ((top - _TOP_LO) & 0xFFFFFFFF) >= _TOP_SPAN  # an unsigned 32-bit comparison, as glibc's
 
 
@@ -119,12 +107,12 @@ def is_special(x):
 def exp_main(x):
     """exp(x) for 2^-54 <= |x| < 512, as glibc's FMA build computes it (the module's doc)."""
     kd = _fma(INV_LN2_N, x, SHIFT)
-    ki = _bits(kd)
+    ki = bitcast(kd)
     kd -= SHIFT
     r = _fma(kd, NEG_LN2_LO_N, _fma(kd, NEG_LN2_HI_N, x))
     idx = np.uint64(2 * (ki & (N - 1)))
-    tail = _bits(TAB[idx])
-    scale = _bits(TAB[idx + np.uint64(1)] + (ki << (52 - TABLE_BITS)))
+    tail = bitcast(TAB[idx])
+    scale = bitcast(TAB[idx + np.uint64(1)] + (ki << (52 - TABLE_BITS)))
     r2 = r * r
     tmp = _fma(r2 * r2, _fma(r, C5, C4), _fma(r2, _fma(r, C3, C2), tail + r))
     return _fma(scale, tmp, scale)
@@ -164,7 +152,7 @@ def _exp_blocks_ir(context, builder, sig, args, L):
     n = context.cast(builder, args[2], sig.args[2], types.intp)
     d, i64 = ir.DoubleType(), ir.IntType(64)
     vd, vi = ir.VectorType(d, L), ir.VectorType(i64, L)
-    fma = cgutils.get_or_insert_function(builder.module, ir.FunctionType(vd, [vd, vd, vd]), f"llvm.fma.v{L}f64")
+    fma = llvm_fma(builder, vd)
     exp1 = cgutils.get_or_insert_function(builder.module, ir.FunctionType(d, [d]), "llvm.exp.f64")
     cd = lambda v: splat(builder, vd, ir.Constant(d, v))  # noqa: E731
     ci = lambda v: splat(builder, vi, ir.Constant(i64, v))  # noqa: E731

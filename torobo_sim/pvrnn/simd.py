@@ -31,6 +31,9 @@ several, lane for lane).
 float64 as it is loaded, which is exact, so the result is bit for bit that of the float64
 matrix (``fast.Weights.from_model``'s float32 storage: half the bytes, so the weights stay in the
 L1 cache). Measured in docs/fast_path.md, "Where the time goes".
+
+Beside it, the small LLVM pieces the fast path's other intrinsics share (``libm_exp``, ``fast``'s
+float32 exp, ``bench/roofline``'s probe): ``splat``, ``bitcast`` and ``llvm_fma``.
 """
 
 from __future__ import annotations
@@ -57,6 +60,34 @@ def host_vector_bytes() -> int:
 
 
 VECTOR_BYTES = host_vector_bytes()
+
+
+# A float's IEEE bits and back, as LLVM bitcasts (which vectorise): int32 <-> float32, int64 <-> float64.
+_BITCASTS = {types.int32: (types.float32, ir.FloatType()), types.int64: (types.float64, ir.DoubleType()),
+             types.float32: (types.int32, ir.IntType(32)), types.float64: (types.int64, ir.IntType(64))}
+
+
+@intrinsic
+def bitcast(typingctx, v):
+    """The float whose IEEE bits are the integer ``v``, or the bits of the float ``v`` as an
+    integer of its width (``_BITCASTS``)."""
+    if v not in _BITCASTS:
+        return None
+    to, llvm_to = _BITCASTS[v]
+
+    def codegen(context, builder, sig, args):
+        return builder.bitcast(args[0], llvm_to)
+    return to(v), codegen
+
+
+def llvm_fma(builder, ty):
+    """LLVM's fused multiply-add ``llvm.fma`` for ``ty`` (a float or double, or a vector of
+    them): a * b + c rounded once; one instruction on a CPU with FMA, else libm's ``fma``."""
+    elem = ty.element if isinstance(ty, ir.VectorType) else ty
+    name = "f64" if isinstance(elem, ir.DoubleType) else "f32"
+    if isinstance(ty, ir.VectorType):
+        name = f"v{ty.count}{name}"
+    return cgutils.get_or_insert_function(builder.module, ir.FunctionType(ty, [ty, ty, ty]), f"llvm.fma.{name}")
 
 
 def splat(builder, vty, x):
