@@ -220,3 +220,25 @@ def test_er_rejects_bad_input():
     er = make_er(model)
     with pytest.raises(UserError):
         er.step(np.array([0.0, np.nan, 0.0, 0.0]), 1.0)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_weights_and_buffers_start_on_cache_lines(dtype):
+    """Every array of the kernels' weights and buffers starts on an ALIGN-byte boundary (numpy
+    alone promises 16), in the shapes, values and dtypes from_model and allocate give."""
+    from torobo_sim.pvrnn import fast
+
+    model, _ = load_model(MODELS_DIR / "pfsm_seed0.pt")
+    fw = FastWindow(model.double(), 40, dtype)
+    arrays = [a for lw in fw.fw.layers for a in lw if isinstance(a, np.ndarray)]
+    arrays += [a for a in fw.fw if isinstance(a, np.ndarray)]
+    arrays += [a for lb in fw.buf.layers for a in lb] + [a for a in fw.buf if isinstance(a, np.ndarray)]
+    assert len(arrays) > 30
+    misaligned = [a.shape for a in arrays if a.ctypes.data % fast.ALIGN]
+    assert not misaligned
+    assert all(a.flags.c_contiguous for a in arrays)
+    ref = fast.Weights.from_model(model.double(), dtype, compact=True)
+    W = fw.fw.layers[0].WT
+    assert W.dtype == ref.layers[0].WT.dtype and np.array_equal(W, ref.layers[0].WT)
+    z = fast._aligned_zeros((3, 5), np.float32)
+    assert z.shape == (3, 5) and z.dtype == np.float32 and not z.any() and z.ctypes.data % fast.ALIGN == 0

@@ -29,6 +29,8 @@ Layout:
   forward with the transposed weights, backward with the weights as they are), the products of
   all steps at once ``_acc_mat_T`` (the innermost loop over the steps, which LLVM vectorises
   without fastmath).
+- Every array of ``Weights`` and ``Buffers`` starts on a cache line (``ALIGN``), and so does
+  every padded row: no vector load of a row straddles two lines.
 - ``FastWindow`` stores a float32-valued model's weight matrices in float32 under float64
   arithmetic (``Weights.from_model``'s ``compact``): every element is widened as it is read, so
   the results are those of float64 storage, bit for bit.
@@ -60,10 +62,32 @@ PAD = 32  # the matrix-vector loops' output lengths are padded to a multiple of 
 # outputs are zeros (the real ones get the same operations: the same bits)
 
 
+ALIGN = 64  # bytes: every array of Weights and Buffers starts on a cache line (numpy only promises
+# 16), so that a padded row (a multiple of PAD elements) starts on one too and no vector load of it
+# straddles two lines; the same values at other addresses, so the same bits (docs/fast_path.md)
+
+
+def _aligned_zeros(shape, dtype) -> np.ndarray:
+    """Zeros of ``shape`` and ``dtype``, C-contiguous, the data starting on an ALIGN-byte boundary
+    (a view into a slightly larger byte buffer)."""
+    dtype = np.dtype(dtype)
+    nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+    raw = np.zeros(nbytes + ALIGN, np.uint8)
+    start = -raw.ctypes.data % ALIGN
+    return raw[start:start + nbytes].view(dtype).reshape(shape)
+
+
+def _aligned(a: np.ndarray) -> np.ndarray:
+    """A copy of ``a`` in ``_aligned_zeros``' layout."""
+    out = _aligned_zeros(a.shape, a.dtype)
+    out[...] = a
+    return out
+
+
 def _padded(M: np.ndarray) -> np.ndarray:
     """M with zero columns appended up to a multiple of PAD."""
     n = -(-M.shape[1] // PAD) * PAD
-    out = np.zeros((M.shape[0], n), M.dtype)
+    out = _aligned_zeros((M.shape[0], n), M.dtype)
     out[:, :M.shape[1]] = M
     return out
 
@@ -123,20 +147,20 @@ class Weights(NamedTuple):
         storage = np.float32 if compact and dtype == np.float64 and _float32_valued(model) else dtype
 
         def n(t, as_=dtype):
-            return np.ascontiguousarray(t.detach().cpu().double().numpy().astype(as_))
+            return _aligned(t.detach().cpu().double().numpy().astype(as_))
         c = model.config
         others = (model.w_top_down, model.w_bottom_up)  # into the bottom from the top, into the top from the bottom
         layers, a0, e0 = [], 0, 0
         for l, Z in enumerate(c.z_sizes):
-            W = np.concatenate([n(model.w_dd[l].weight, storage), n(model.w_zd[l].weight, storage),
-                                n(others[l].weight, storage)], 1)
-            P = np.concatenate([n(model.prior_mu[l].weight, storage), n(model.prior_sigma[l].weight, storage)], 0)
-            p = np.concatenate([n(model.prior_mu[l].bias), n(model.prior_sigma[l].bias)])
-            layers.append(Layer(W, _padded(W.T), _padded(W), n(model.w_dd[l].bias), P, _padded(P), np.ascontiguousarray(P.T), p,
+            W = _aligned(np.concatenate([n(model.w_dd[l].weight, storage), n(model.w_zd[l].weight, storage),
+                                         n(others[l].weight, storage)], 1))
+            P = _aligned(np.concatenate([n(model.prior_mu[l].weight, storage), n(model.prior_sigma[l].weight, storage)], 0))
+            p = _aligned(np.concatenate([n(model.prior_mu[l].bias), n(model.prior_sigma[l].bias)]))
+            layers.append(Layer(W, _padded(W.T), _padded(W), n(model.w_dd[l].bias), P, _padded(P), _aligned(P.T), p,
                                 dtype(c.taus[l]), a0, e0))
             a0, e0 = a0 + 2 * Z, e0 + Z
         Wo = n(model.w_out.weight, storage)
-        return cls(tuple(layers), Wo, _padded(Wo), np.ascontiguousarray(Wo.T), n(model.w_out.bias),
+        return cls(tuple(layers), Wo, _padded(Wo), _aligned(Wo.T), n(model.w_out.bias),
                    POLY if fast_exp else LIBM)
 
     @property
@@ -180,7 +204,8 @@ class LayerBuffers(NamedTuple):
     gz: np.ndarray   # (T_max, Z) dF/dz
     gp: np.ndarray   # (T_max, 2Z) dF/d(prior pre-activations)
     dT: np.ndarray   # (D, T_max + 1) d transposed, column 0 the state before the window, t + 1 step t
-    prT: np.ndarray  # (2Z, T_max) the prior's pre-activations, transposed
+    prT: np.ndarray  # (2Z, T_max) the prior's pre-activations, transposed (then mu_p, sigma_p: tanh and exp in place)
+    poT: np.ndarray  # (2Z, T_max) the posterior's [mu_q | sigma_q], transposed (tanh and exp of A's columns, a row at a time)
 
 
 class Buffers(NamedTuple):
@@ -201,13 +226,14 @@ class Buffers(NamedTuple):
 
     @classmethod
     def allocate(cls, fw: Weights, T_max: int) -> "Buffers":
-        f = lambda *s: np.zeros(s, fw.dtype)  # noqa: E731
+        f = lambda *s: _aligned_zeros(s, fw.dtype)  # noqa: E731
         layers = []
         for lw in fw.layers:
             D, Z = lw.b.shape[0], lw.p.shape[0] // 2
             Dp = lw.WT.shape[1]
             layers.append(LayerBuffers(f(T_max, Dp), f(T_max, Dp), f(T_max, Z), f(T_max, 2 * Z), f(T_max, 2 * Z),
-                                       f(T_max, Z), f(T_max, Z), f(T_max, 2 * Z), f(D, T_max + 1), f(2 * Z, T_max)))
+                                       f(T_max, Z), f(T_max, Z), f(T_max, 2 * Z), f(D, T_max + 1), f(2 * Z, T_max),
+                                       f(2 * Z, T_max)))
         n_a = sum(lw.p.shape[0] for lw in fw.layers)
         return cls(tuple(layers), f(T_max, fw.O), f(T_max), f(T_max, len(layers)), f(fw.O, T_max), f(T_max, fw.O),
                    f(T_max, n_a), f(T_max, n_a), f(T_max, n_a), f(T_max, n_a), f(T_max), f(T_max))
@@ -365,6 +391,27 @@ def _tanh_row_impl(h, d, n, one, ex):
     return elementwise
 
 
+def _exp_row(x, out, n, one, ex):
+    """out[:n] = exp(x[:n]) (``out`` may be ``x``), each element ``_exp``'s value: for float64
+    with the C library's exp (LIBM), ``libm_exp.exp_row`` (in vector registers; exp(1 x) is
+    exp(x), the product by 1 being exact), else one element at a time."""
+    for i in range(n):
+        out[i] = _exp(x[i], ex)
+
+
+@overload(_exp_row, inline="always")
+def _exp_row_impl(x, out, n, one, ex):
+    if isinstance(x, types.Array) and x.dtype == types.float64 and not _poly(ex):
+        def rows(x, out, n, one, ex):
+            libm_exp.exp_row(x, out, n, one)
+        return rows
+
+    def elementwise(x, out, n, one, ex):
+        for i in range(n):
+            out[i] = _exp(x[i], ex)
+    return elementwise
+
+
 @nb.njit(**INLINE)
 def _acc_mat_T(M, vT, outT, n_in, n_out, c0, T):
     """outT[:n_out, t] += v_t[:n_in] @ M[:n_in, :n_out] for t < T, v_t = vT[:, c0 + t]: ``_acc_vec_mat``
@@ -394,10 +441,16 @@ def _posterior_sample_z(lw, lb, a, eps, T, ex):
     """model.posterior and model.sample_z of one layer for steps 0..T-1:
     mu_q = tanh(A_mu),  sigma_q = exp(A_sigma),  z = mu_q + sigma_q eps."""
     Z = lb.z.shape[1]; a0 = lw.a0; e0 = lw.e0
-    po = lb.po; z = lb.z; one = z.dtype.type(1.0)
+    po = lb.po; poT = lb.poT; z = lb.z; one = z.dtype.type(1.0)
+    for t in range(T):  # A's columns as rows, so that tanh and exp run a row at a time
+        for i in range(2 * Z):
+            poT[i, t] = a[t, a0 + i]
+    for i in range(Z):
+        _tanh_row(poT[i], poT[i], T, one, ex)
+        _exp_row(poT[Z + i], poT[Z + i], T, one, ex)
     for t in range(T):
         for i in range(Z):
-            mq = _tanh(a[t, a0 + i], one, ex); sq = _exp(a[t, a0 + Z + i], ex)
+            mq = poT[i, t]; sq = poT[Z + i, t]
             po[t, i] = mq; po[t, Z + i] = sq
             z[t, i] = mq + sq * eps[t, e0 + i]
 
@@ -469,7 +522,12 @@ def _prior(lw, lb, d_before, T, unit_first, ex):
     for t in range(T):
         for i in range(Z):
             lsp[t, i] = prT[Z + i, t]
-            pr[t, i] = prT[i, t]; pr[t, Z + i] = _exp(prT[Z + i, t], ex)
+            pr[t, i] = prT[i, t]
+    for i in range(Z):  # sigma_p = exp(log sigma_p), in place, a row at a time
+        _exp_row(prT[Z + i], prT[Z + i], T, one, ex)
+    for t in range(T):
+        for i in range(Z):
+            pr[t, Z + i] = prT[Z + i, t]
     if unit_first:
         for i in range(Z):
             pr[0, i] = zero; pr[0, Z + i] = one; lsp[0, i] = zero

@@ -16,7 +16,10 @@ alias ``M``), so every pass loaded and stored it; here a block of outputs is hel
 registers from the first input row to the last: blocks of ``WIDE_VECTORS`` vectors while they
 fit the outputs, then of 4, 2 and 1 vectors for what is left, then one output at a time. How
 the outputs are split into blocks does not change any output's operations; wider blocks load
-each input row's value fewer times (timed by `bench kernel`, docs/fast_path.md).
+each input row's value fewer times (timed by `bench kernel`, docs/fast_path.md). Within a pass
+the block's vectors are emitted side by side, row by row, so that their independent multiplies
+stand next to each other for the core's scheduler; that too leaves each vector's operations
+and their order as they were.
 
 The vectors are as wide as the CPU's widest registers (``VECTOR_BYTES``): 512 bits (8 float64
 or 16 float32 lanes) where it has AVX-512F, else 256 bits (AVX2). Each lane does its output's
@@ -166,11 +169,14 @@ def _codegen(context, builder, sig, args, vector_bytes):
                 js = [builder.add(builder.mul(quad.index, c(4)), c(q)) for q in range(4)]
                 vj = [splat(builder, vec, builder.load(at(vp, j))) for j in js]
                 rows = [row(j, i0) for j in js]
+                # the block's vectors side by side, row by row (independent work next to each
+                # other for the core's scheduler); each vector's sum is the one above, in its order
+                ts = [builder.fmul(m_vector(at(rows[0], c(k * lanes))), vj[0]) for k in range(n_vec)]
+                for q in (1, 2, 3):
+                    ps = [builder.fmul(m_vector(at(rows[q], c(k * lanes))), vj[q]) for k in range(n_vec)]
+                    ts = [builder.fadd(t, pk) for t, pk in zip(ts, ps)]
                 for k in range(n_vec):
-                    t = builder.fmul(m_vector(at(rows[0], c(k * lanes))), vj[0])
-                    for q in (1, 2, 3):
-                        t = builder.fadd(t, builder.fmul(m_vector(at(rows[q], c(k * lanes))), vj[q]))
-                    builder.store(builder.fadd(builder.load(acc[k]), t), acc[k])
+                    builder.store(builder.fadd(builder.load(acc[k]), ts[k]), acc[k])
             with cgutils.for_range_slice(builder, builder.mul(n_quads, c(4)), n_in, c(1), inc=True) as (j, _):
                 vj = splat(builder, vec, builder.load(at(vp, j)))
                 r = row(j, i0)
