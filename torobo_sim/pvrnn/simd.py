@@ -170,7 +170,7 @@ def _codegen(context, builder, sig, args, vector_bytes):
                 vj = [splat(builder, vec, builder.load(at(vp, j))) for j in js]
                 rows = [row(j, i0) for j in js]
                 # the block's vectors side by side, row by row (independent work next to each
-                # other for the core's scheduler); each vector's sum is the one above, in its order
+                # other for the core's scheduler); each vector's sum is the module doc's, in its order
                 ts = [builder.fmul(m_vector(at(rows[0], c(k * lanes))), vj[0]) for k in range(n_vec)]
                 for q in (1, 2, 3):
                     ps = [builder.fmul(m_vector(at(rows[q], c(k * lanes))), vj[q]) for k in range(n_vec)]
