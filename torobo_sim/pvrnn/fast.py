@@ -147,20 +147,20 @@ class Weights(NamedTuple):
         storage = np.float32 if compact and dtype == np.float64 and _float32_valued(model) else dtype
 
         def n(t, as_=dtype):
-            return _aligned(t.detach().cpu().double().numpy().astype(as_))
+            return t.detach().cpu().double().numpy().astype(as_)
         c = model.config
         others = (model.w_top_down, model.w_bottom_up)  # into the bottom from the top, into the top from the bottom
         layers, a0, e0 = [], 0, 0
-        for l, Z in enumerate(c.z_sizes):
-            W = _aligned(np.concatenate([n(model.w_dd[l].weight, storage), n(model.w_zd[l].weight, storage),
-                                         n(others[l].weight, storage)], 1))
-            P = _aligned(np.concatenate([n(model.prior_mu[l].weight, storage), n(model.prior_sigma[l].weight, storage)], 0))
-            p = _aligned(np.concatenate([n(model.prior_mu[l].bias), n(model.prior_sigma[l].bias)]))
-            layers.append(Layer(W, _padded(W.T), _padded(W), n(model.w_dd[l].bias), P, _padded(P), _aligned(P.T), p,
-                                dtype(c.taus[l]), a0, e0))
+        for l, Z in enumerate(c.z_sizes):  # each kept array copied once, onto a cache line (_aligned, _padded)
+            W = np.concatenate([n(model.w_dd[l].weight, storage), n(model.w_zd[l].weight, storage),
+                                n(others[l].weight, storage)], 1)
+            P = np.concatenate([n(model.prior_mu[l].weight, storage), n(model.prior_sigma[l].weight, storage)], 0)
+            p = np.concatenate([n(model.prior_mu[l].bias), n(model.prior_sigma[l].bias)])
+            layers.append(Layer(_aligned(W), _padded(W.T), _padded(W), _aligned(n(model.w_dd[l].bias)), _aligned(P),
+                                _padded(P), _aligned(P.T), _aligned(p), dtype(c.taus[l]), a0, e0))
             a0, e0 = a0 + 2 * Z, e0 + Z
         Wo = n(model.w_out.weight, storage)
-        return cls(tuple(layers), Wo, _padded(Wo), _aligned(Wo.T), n(model.w_out.bias),
+        return cls(tuple(layers), _aligned(Wo), _padded(Wo), _aligned(Wo.T), _aligned(n(model.w_out.bias)),
                    POLY if fast_exp else LIBM)
 
     @property
