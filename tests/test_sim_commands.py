@@ -54,5 +54,7 @@ def test_bench_sim_quick_reports_all_paths():
     from torobo_sim.bench import sim
 
     res = sim.run(quick=True)
-    for key in ("physics", "physics+controller", "physics+controller+human"):
+    for key in ("physics", "physics+controller", "physics+controller+human", "Simulation.step, compiled loop",
+                "Simulation.step, Python loop"):
         assert res[key]["x_real_time_median"] > 0
+    assert res["compiled_over_python"] > 0

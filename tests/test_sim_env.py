@@ -111,3 +111,91 @@ def test_simulation_facade():
     names, pos, quat = sim.link_poses()
     assert len(names) == pos.shape[0] and sim.geometry()
     assert sim.network_hz == 10 and sim.physics_hz == 500
+
+
+# --- the compiled physics loop (ToroboPhysics.step, env/mujoco_c.py) --------------------------
+def _held_and_pulled(n_free=3, n_pull=12):
+    """Task 1's human, free for ``n_free`` network steps, then pulling (primitive A)."""
+    from torobo_sim.env.task import make_task
+
+    base = load_task(TASKS_DIR / "task1.toml")
+    return make_task("loop", ["free"] * n_free + ["interaction"] * n_pull, [""] * n_free + ["A"] * n_pull, base.human)
+
+
+def _state(sim, o):
+    d = sim.physics.data
+    return np.concatenate([o.q, o.qdot, [o.excess_torque], o.human_force_vec.ravel(), o.hand_pos.ravel(),
+                           d.qpos, d.qvel, d.ctrl, d.xfrc_applied.ravel(), [d.time]])
+
+
+def test_the_compiled_physics_loop_gives_the_python_loops_bits():
+    from torobo_sim.env import mujoco_c
+
+    if not mujoco_c.AVAILABLE:
+        pytest.skip("MuJoCo's C library was not found beside the mujoco package")
+    runs = []
+    for compiled in (True, False):
+        sim = Simulation(_held_and_pulled())
+        sim.physics.allow_compiled = compiled
+        assert sim.physics.compiled() is compiled
+        o = sim.reset()
+        states = []
+        for t in range(15):
+            o = sim.step(CENTRE + 0.2 * np.sin(0.3 * t))
+            states.append(_state(sim, o))
+        runs.append(np.array(states))
+    assert np.abs(runs[0][3:, 9:15]).max() > 1.0  # the human pulled with some newtons
+    assert np.array_equal(runs[0], runs[1])
+
+
+def test_the_compiled_loop_reports_faults_as_the_python_loop_does():
+    messages = []
+    for compiled in (True, False):
+        got = []
+        for plant in (lambda s: s.task.controller.kp.__setitem__(0, np.nan),     # non-finite torque
+                      lambda s: s.physics.data.qpos.__setitem__(7, 3.0)):         # a joint far out of range
+            sim = Simulation(_held_and_pulled())
+            sim.physics.allow_compiled = compiled
+            sim.reset()
+            sim.step(CENTRE)
+            plant(sim)
+            with pytest.raises(SimulationDiverged) as e:
+                sim.step(CENTRE)
+            got.append(str(e.value))
+        messages.append(got)
+    assert "network step 1, physics step 1 of 50" in messages[0][0] and "motor torque" in messages[0][0]
+    assert "beyond its range" in messages[0][1]
+    assert messages[0] == messages[1]
+
+
+def test_a_python_human_or_a_patched_step_runs_the_python_loop():
+    """An injected human (``interact``'s, an operator's), or a ``physics_step`` replaced on an
+    instance or a class, must run as written, not as the compiled kernel."""
+    from torobo_sim.env import mujoco_c
+    from torobo_sim.human.scripted import ScriptedHuman
+
+    sim = Simulation(_held_and_pulled())
+    assert sim.physics.compiled() is mujoco_c.AVAILABLE
+    seen = []
+    real = sim.human.physics_step
+    sim.human.physics_step = lambda k: (seen.append(k), real(k))
+    assert not sim.physics.compiled()
+    sim.reset()
+    sim.step(CENTRE)
+    assert seen == list(range(50))
+    del sim.human.physics_step
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(ScriptedHuman, "physics_step", lambda self, k: None)
+        assert not sim.physics.compiled()
+
+
+def test_the_arena_stays_far_from_overflow():
+    """The compiled loop calls MuJoCo without the bindings' error guard, where an arena overflow
+    would end the process (``env/mujoco_c.py``): a pulled episode's peak use stays under 1 %."""
+    from torobo_sim.env.mujoco_c import arena_headroom
+
+    sim = Simulation(_held_and_pulled())
+    o = sim.reset()
+    for t in range(15):
+        o = sim.step(CENTRE + 0.4 * np.sin(0.5 * t))
+    assert arena_headroom(sim.physics.data.ptr) > 0.99

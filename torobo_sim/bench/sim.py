@@ -4,6 +4,11 @@ physics only, physics + controller, and physics + controller + human, on one cor
 The human pulls with a fixed primitive (B) while the controller holds the centre posture,
 so all three paths do real work ("physics" alone has zero torques: the arms drop onto
 their joint limits). Medians over repeats; goal >= 50x for the full loop.
+
+The same full loop as the runner steps it (``Simulation.step``: ``ToroboPhysics.step`` and
+the task's read-outs), side by side in alternated repeats: in one compiled call per network
+step (``env.sim._physics_steps``) and as the Python loop of the same calls
+(``allow_compiled = False``); ``compiled_over_python`` is the median of the repeats' ratios.
 """
 
 from __future__ import annotations
@@ -73,6 +78,24 @@ def _env_loop(n_net: int) -> float:
     return n_net * 50 * 0.002 / (time.perf_counter() - t0)
 
 
+def _simulation_loop(n_net: int, compiled: bool) -> float:
+    """The full loop through ``Simulation.step`` (the runner's), compiled or as Python."""
+    from torobo_sim.env.sim import Simulation
+    from torobo_sim.env.task import default_task, make_task
+    from torobo_sim.robot.joints import denormalise
+
+    sim = Simulation(make_task("bench", ["interaction"] * n_net, ["B"] * n_net, default_task().human))
+    sim.physics.allow_compiled = compiled
+    if sim.physics.compiled() != compiled:
+        raise RuntimeError("bench sim: the compiled physics loop is not available here (env/mujoco_c.py)")
+    sim.reset()
+    action = denormalise(np.zeros(4))
+    t0 = time.perf_counter()
+    for _ in range(n_net):
+        sim.step(action)
+    return n_net * 50 * 0.002 / (time.perf_counter() - t0)
+
+
 def run(quick: bool = False) -> dict:
     try:
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})  # one core
@@ -89,12 +112,26 @@ def run(quick: bool = False) -> dict:
     results["dm_control env step (full loop)"] = {"x_real_time_median": float(np.median(xs)),
                                                   "x_real_time_all": [float(x) for x in xs],
                                                   "physics_steps_per_s": float(np.median(xs) / 0.002)}
+    _simulation_loop(5, True)  # warm-up: the compiled loop's compile/cache load
+    sides = {True: [], False: []}
+    for _ in range(repeats):
+        for compiled in (True, False):
+            sides[compiled].append(_simulation_loop(n_net, compiled))
+    for compiled, label in ((True, "Simulation.step, compiled loop"), (False, "Simulation.step, Python loop")):
+        xs = sides[compiled]
+        results[label] = {"x_real_time_median": float(np.median(xs)), "x_real_time_all": [float(x) for x in xs],
+                          "physics_steps_per_s": float(np.median(xs) / 0.002)}
+    results["compiled_over_python"] = float(np.median(np.array(sides[True]) / np.array(sides[False])))
     base = results["physics"]["x_real_time_median"]
     print(f"500 Hz physics, {n_net * 50} physics steps per repeat, median of {repeats}, one core")
     print(f"  {'path':<34}{'x real time':>12}{'physics steps/s':>17}{'vs physics':>12}")
     for which, r in results.items():
+        if not isinstance(r, dict):
+            continue
         print(f"  {which:<34}{r['x_real_time_median']:>12.1f}{r['physics_steps_per_s']:>17.0f}"
               f"{r['x_real_time_median'] / base:>12.2f}")
+    print(f"  Simulation.step, compiled over Python loop: {results['compiled_over_python']:.2f}x "
+          f"(median of {repeats} side-by-side ratios)")
     full = results["physics+controller+human"]["x_real_time_median"]
     verdict = "PASS" if full >= GOAL else "BELOW GOAL"
     print(f"  full loop {full:.1f}x real time (goal >= {GOAL:.0f}x): {verdict}")

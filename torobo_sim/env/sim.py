@@ -37,11 +37,12 @@ from dm_env import specs
 
 from torobo_sim import kernel_cache
 from torobo_sim.errors import UserError
+from torobo_sim.env import mujoco_c
 from torobo_sim.human.plans import schedule_plan
-from torobo_sim.human.scripted import ScriptedHuman
+from torobo_sim.human.scripted import ScriptedHuman, _human_kernel
 from torobo_sim.paths import SCENE_XML
 from torobo_sim.robot import model as rm
-from torobo_sim.robot.controller import ImpedanceController
+from torobo_sim.robot.controller import ImpedanceController, _control_kernel
 from torobo_sim.robot.joints import OBSERVED_JOINTS
 
 
@@ -101,6 +102,28 @@ def _state_fault(qpos, qvel, qadr, lo, hi, margin, warnings, bad, bad0) -> int:
     return 0
 
 
+@njit(cache=True)
+def _physics_steps(nstep, m, d, control, human, ctrl, xfrc, qpos, qvel, qadr, lo, hi, margin, warnings, bad, bad0):
+    """``nstep`` physics steps in one compiled call, each as ``ToroboPhysics.step``'s Python loop
+    runs it: ``mj_step1`` (``mujoco_c``; ``m``, ``d`` the mjModel and mjData addresses), the
+    controller (``_control_kernel(k, *control)``), the human (``_human_kernel(k, *human)``),
+    the forces' check, ``mj_step2``, the state's check. Returns (0, nstep), or (the fault's
+    ``_FAULTS`` code, the physics step k it was found at), the step's second half not run after
+    a force fault, as in the Python loop."""
+    for k in range(nstep):
+        mujoco_c.mj_step1(m, d)
+        _control_kernel(k, *control)
+        _human_kernel(k, *human)
+        code = _forces_fault(ctrl, xfrc)
+        if code:
+            return code, k
+        mujoco_c.mj_step2(m, d)
+        code = _state_fault(qpos, qvel, qadr, lo, hi, margin, warnings, bad, bad0)
+        if code:
+            return code, k
+    return 0, nstep
+
+
 @dataclasses.dataclass(frozen=True)
 class Observation:
     step: int                 # network steps completed
@@ -116,7 +139,10 @@ class Observation:
 
 class ToroboPhysics(dm_mujoco.Physics):
     """dm_control Physics whose ``step(n)`` runs n physics steps of the fused inner loop:
-    mj_step1 -> impedance controller -> scripted human -> mj_step2 (raw mujoco API).
+    mj_step1 -> impedance controller -> scripted human -> mj_step2 (raw mujoco API). With the
+    scripted human itself (not an injected one, whose ``physics_step`` is Python) and MuJoCo's
+    C library at hand (``env.mujoco_c``), the n steps run in one compiled call
+    (``_physics_steps``); otherwise in a Python loop of the same calls, to the same bits.
 
     Named read-outs of the last ``step``: ``human_force_vec()`` (2, 3, N, world: each wrist's
     human force, mean over the physics steps) and ``human_force()`` (2, N: its norm)."""
@@ -124,6 +150,15 @@ class ToroboPhysics(dm_mujoco.Physics):
     controller: ImpedanceController | None = None
     human: ScriptedHuman | None = None
     network_step = 0  # the network step the next ``step`` executes (set by the task), for errors
+    allow_compiled = True  # False: always the Python loop (same bits; to compare the two)
+
+    def compiled(self) -> bool:
+        """Whether ``step`` runs in one compiled call: MuJoCo's C library is at hand and the
+        controller's and the human's ``physics_step`` are the kernels themselves (not an injected
+        human's, nor a patched or overridden one, which must run as written)."""
+        return (self.allow_compiled and mujoco_c.AVAILABLE
+                and getattr(self.controller.physics_step, "kernel", None) is _control_kernel
+                and getattr(self.human.physics_step, "kernel", None) is _human_kernel)
 
     def bind(self, controller: ImpedanceController, human: ScriptedHuman) -> None:
         self.controller, self.human = controller, human
@@ -159,27 +194,37 @@ class ToroboPhysics(dm_mujoco.Physics):
         first fault raises SimulationDiverged naming the network step, the physics step and
         the time."""
         m, d = self._m, self._d
+        self.human.force_sum[:] = 0.0
+        checks = (d.ctrl, d.xfrc_applied, d.qpos, d.qvel, self._lim_adr, self._lim_lo, self._lim_hi,
+                  JOINT_LIMIT_MARGIN, self._warnings, self._bad, int(self._warnings[self._bad].sum()))
+        t0 = float(d.time)
+        if self.compiled():
+            code, k = _physics_steps(nstep, m._address, d._address, self.controller.kernel_args(),
+                                     self.human.kernel_args(), *checks)
+        else:
+            code, k = self._python_steps(nstep, *checks)
+        if code:
+            raise self._diverged(k, nstep, t0, code)
+        np.divide(self.human.force_sum, nstep, out=self._force_mean)
+        mujoco.mj_forward(m, d)
+
+    def _python_steps(self, nstep, u, xfrc, qpos, qvel, adr, lo, hi, margin, warnings, bad, bad0):
+        """``_physics_steps`` as a Python loop, for a human whose ``physics_step`` is Python."""
+        m, d = self._m, self._d
         step1, step2 = mujoco.mj_step1, mujoco.mj_step2
         ctrl, human = self.controller.physics_step, self.human.physics_step
-        fsum = self.human.force_sum
-        fsum[:] = 0.0
-        qpos, qvel, u, xfrc = d.qpos, d.qvel, d.ctrl, d.xfrc_applied
-        adr, lo, hi = self._lim_adr, self._lim_lo, self._lim_hi
-        warnings, bad = self._warnings, self._bad
-        t0, bad0 = float(d.time), int(warnings[bad].sum())
         for k in range(nstep):
             step1(m, d)
             ctrl(k)
             human(k)
             code = _forces_fault(u, xfrc)
             if code:
-                raise self._diverged(k, nstep, t0, code)
+                return code, k
             step2(m, d)
-            code = _state_fault(qpos, qvel, adr, lo, hi, JOINT_LIMIT_MARGIN, warnings, bad, bad0)
+            code = _state_fault(qpos, qvel, adr, lo, hi, margin, warnings, bad, bad0)
             if code:
-                raise self._diverged(k, nstep, t0, code)
-        np.divide(fsum, nstep, out=self._force_mean)
-        mujoco.mj_forward(m, d)
+                return code, k
+        return 0, nstep
 
 
 class ToroboTask(control.Task):

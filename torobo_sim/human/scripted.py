@@ -206,11 +206,17 @@ class ScriptedHuman:
         self.active = True
         self.intention = np.asarray(x, dtype=float).copy()
 
+    def kernel_args(self) -> tuple:
+        """``_human_kernel``'s arguments after k, for this network step (``physics_step``, and
+        the compiled physics loop of ``env.sim``, which calls the kernel itself)."""
+        return (rm.SUBSTEPS, rm.PHYSICS_DT, self.active, self._site_xpos, self._xipos, self._xmat, self._cvel,
+                self.site_ids, self.body_ids, self.prev_pos, self.p_from, self.p_to, self.r_from, self.r_to,
+                self.gains, self.integral, self.delay_buf, self.delay_pos, self._xfrc, self.force, self.force_sum)
+
     def physics_step(self, k: int) -> None:
-        _human_kernel(k, rm.SUBSTEPS, rm.PHYSICS_DT, self.active, self._site_xpos, self._xipos,
-                      self._xmat, self._cvel, self.site_ids, self.body_ids, self.prev_pos,
-                      self.p_from, self.p_to, self.r_from, self.r_to, self.gains, self.integral,
-                      self.delay_buf, self.delay_pos, self._xfrc, self.force, self.force_sum)
+        _human_kernel(k, *self.kernel_args())
+
+    physics_step.kernel = _human_kernel  # what it runs, for a loop that compiles it in (env.sim)
 
 
 kernel_cache.guard(globals())  # numba caches on this file alone: recompile when a source it imports changed

@@ -158,11 +158,17 @@ class ImpedanceController:
         self.target[:] = q_star
         self.acc[0] = 0.0
 
+    def kernel_args(self) -> tuple:
+        """``_control_kernel``'s arguments after k, for this network step (``physics_step``,
+        and the compiled physics loop of ``env.sim``, which calls the kernel itself)."""
+        return (rm.PHYSICS_DT, RAMP_STEPS, self._qpos, self._qvel, self._bias, self._ctrl, self.qs, self.v0,
+                self.v1, self.a, self.tau_ff, self.kp, self.kd, self.lo, self.hi, self.obs_mask, self.acc)
+
     def physics_step(self, k: int) -> None:
         """Write data.ctrl for substep k (after mj_step1, before mj_step2)."""
-        _control_kernel(k, rm.PHYSICS_DT, RAMP_STEPS, self._qpos, self._qvel, self._bias,
-                        self._ctrl, self.qs, self.v0, self.v1, self.a, self.tau_ff, self.kp,
-                        self.kd, self.lo, self.hi, self.obs_mask, self.acc)
+        _control_kernel(k, *self.kernel_args())
+
+    physics_step.kernel = _control_kernel  # what it runs, for a loop that compiles it in (env.sim)
 
     def excess_torque(self) -> float:
         """Excess torque of the network step just simulated (see ``excess_torque``)."""
