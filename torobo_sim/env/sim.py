@@ -370,6 +370,7 @@ class Simulation:
         self.sensors = sensors
         self.task = ToroboTask(task, human_seed=human_seed, kinesthetic=kinesthetic, human=human)
         self.task.bind(self.physics)
+        self._links = rm.robot_links(self.physics.model.ptr)  # the links link_poses() reads, looked up once
 
     @property
     def human(self):
@@ -402,7 +403,7 @@ class Simulation:
         return self.task.intention(t)
 
     def link_poses(self):
-        return rm.link_poses(self.physics.model.ptr, self.physics.data.ptr)
+        return rm.link_poses(self.physics.model.ptr, self.physics.data.ptr, self._links)
 
     def geometry(self) -> list[dict]:
         return rm.geom_table(self.physics.model.ptr)

@@ -31,7 +31,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from mcap_protobuf.writer import Writer
 
@@ -136,12 +135,12 @@ class RunLogWriter:
         """Every link's pose in ``world`` (foxglove.FrameTransforms); quat is wxyz."""
         msg = FrameTransforms()
         sec, nsec = divmod(self._ns(time), 1_000_000_000)
-        for name, p, q in zip(names, np.asarray(pos, float), np.asarray(quat, float)):
-            tf = FrameTransform(parent_frame_id="world", child_frame_id=name)
-            tf.timestamp.seconds, tf.timestamp.nanos = int(sec), int(nsec)
-            tf.translation.x, tf.translation.y, tf.translation.z = p.tolist()
-            tf.rotation.w, tf.rotation.x, tf.rotation.y, tf.rotation.z = q.tolist()
-            msg.transforms.append(tf)
+        sec, nsec = int(sec), int(nsec)
+        for name, p, q in zip(names, np.asarray(pos, float).tolist(), np.asarray(quat, float).tolist()):
+            tf = msg.transforms.add(parent_frame_id="world", child_frame_id=name)  # built in place, not copied in
+            tf.timestamp.seconds, tf.timestamp.nanos = sec, nsec
+            tf.translation.x, tf.translation.y, tf.translation.z = p
+            tf.rotation.w, tf.rotation.x, tf.rotation.y, tf.rotation.z = q
         self._write(schema.TF_TOPIC, msg, log_time=self._ns(time), publish_time=self._ns(time), sequence=step)
 
     # --- Foxglove-native channels (logs/scene.py builds the messages) --------------------

@@ -78,15 +78,21 @@ def robot_body_ids(model: mujoco.MjModel) -> np.ndarray:
     return np.array([b for b in range(model.nbody) if model.body_rootid[b] == root or b == root])
 
 
-def link_poses(model: mujoco.MjModel, data: mujoco.MjData):
+def robot_links(model: mujoco.MjModel) -> tuple[np.ndarray, list[str]]:
+    """(ids, names) of the robot's bodies (``robot_body_ids``), the links ``link_poses`` reads."""
+    ids = robot_body_ids(model)
+    return ids, [model.body(i).name for i in ids]
+
+
+def link_poses(model: mujoco.MjModel, data: mujoco.MjData, links: tuple | None = None):
     """World poses of the robot's links (after mj_forward/mj_kinematics).
 
     Returns ``(names, pos, quat)``: body names (n,), world positions (n, 3) in m, world
-    orientations (n, 4) as unit quaternions w, x, y, z.
+    orientations (n, 4) as unit quaternions w, x, y, z. ``links``: ``robot_links(model)``,
+    looked up once by a caller that reads the poses every step (default: looked up now).
     """
-    ids = robot_body_ids(model)
-    names = [model.body(i).name for i in ids]
-    return names, data.xpos[ids].copy(), data.xquat[ids].copy()
+    ids, names = robot_links(model) if links is None else links
+    return list(names), data.xpos[ids].copy(), data.xquat[ids].copy()
 
 
 def geom_table(model: mujoco.MjModel, group: int | None = 2) -> list[dict]:
