@@ -202,9 +202,9 @@ def test_the_worker_refuses_a_tree_it_did_not_import(tmp_path):
 
     from torobo_sim.bench.kernel import WORKER
 
-    r = subprocess.run([sys.executable, str(WORKER), str(tmp_path), "--out", str(tmp_path / "o.json")],
+    r = subprocess.run([sys.executable, str(WORKER), str(tmp_path)], input='{"iteration": "float64"}\n',
                        capture_output=True, text=True)
-    assert r.returncode == 2 and "not from" in r.stderr and not (tmp_path / "o.json").exists()
+    assert r.returncode == 2 and "not from" in r.stderr and r.stdout == ""  # no answer to any request
 
 
 def test_a_slower_setting_is_said_to_be_slower():

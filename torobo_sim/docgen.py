@@ -283,7 +283,7 @@ def kernel_side_by_side(bench_dir: Path = BENCH_DIR, machine: str = "") -> str:
     b, a, goal = k["before"], k["after"], KERNEL_TARGETS
     cpu = k["cpu"]
     head = (f"From {_link(where / 'kernel.json', bench_dir)}: revision `{k['before_revision']}` (before) and "
-            f"this tree (after), alternated in one run, {k['rounds']} rounds, medians; {_cell(cpu['model'])}, "
+            f"this tree (after), " + _pairing(k) + f"; {_cell(cpu['model'])}, "
             f"SIMD {_cell(cpu['simd_flags'] or '-')}, numba compiling for `{cpu['numba_target']}`; probed peak "
             + ", ".join(f"{p} {_num(k['peak_gflops'][p])} GFLOP/s" for p in ("float64", "float32"))
             + _probe_note(k) + f"; the episode is {k['episode_steps']:,} Task 1 steps.\n\n")
@@ -339,6 +339,16 @@ def kernel_side_by_side(bench_dir: Path = BENCH_DIR, machine: str = "") -> str:
                      + _listed(f"{exact[p]:.2f}x ({p})" for p in exact) + f": the {goal['episode_ratio']:g}x target lies "
                      + _within(precs, [p for p in precs if exact[p] >= goal["episode_ratio"]]) + ".")
     return head + _table(("figure", "before", "after", "after against before", "target"), rows) + foot + "\n"
+
+
+def _pairing(k: dict) -> str:
+    """How a ``bench kernel`` record alternated the two trees, in words (a record from before
+    its workers stayed up alternated whole rounds, and its ratios are of medians)."""
+    if "iterations_timed_per_round" not in k:
+        return f"alternated in one run, {k['rounds']} rounds, medians"
+    return (f"alternated measurement by measurement in one run, {k['rounds']} rounds of "
+            f"{k['iterations_timed_per_round']} iteration timings and one episode per tree and precision, "
+            "medians; each after-against-before figure is the median of the ratios of measurements paired in time")
 
 
 def _within(precs: list, reach: list) -> str:

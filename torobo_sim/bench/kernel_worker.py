@@ -1,14 +1,21 @@
-"""One side of ``bench kernel``: run as a script (``python kernel_worker.py TREE --out FILE``)
-with ``PYTHONPATH=TREE``, so that it times the ``torobo_sim`` of that source tree, which may be
-an earlier revision. It uses only calls that revision also has (``FastWindow.optimise``,
-``run_episode``, ``EpisodeResult.steps_s``) and writes its figures as JSON:
+"""One side of ``bench kernel``: run as a script (``python kernel_worker.py TREE``) with
+``PYTHONPATH=TREE``, so that it times the ``torobo_sim`` of that source tree, which may be an
+earlier revision. It uses only calls that revision also has (``FastWindow.optimise``,
+``run_episode``, ``EpisodeResult.steps_s``).
 
-- ``iteration_ms``: one ER iteration per precision the tree has (``inference.PRECISIONS``;
-  the median over ``--reps`` of 50 iterations on the window of ``bench pvrnn``: model
-  pfsm_seed0, 100 steps, seed 0);
-- ``episode_steps_s``: one episode of the default task (Task 1) of ``--steps`` network steps
-  (adaptive, seed 0), its step loop's seconds, per precision, and ``episode_er_s`` the part of
-  them spent in the ER kernel (``FastWindow.optimise``, timed around each call).
+It stays up and answers one request at a time, so that ``bench kernel`` can alternate the two
+trees measurement by measurement: each line on stdin is a JSON request, each answer one JSON
+line on stdout (the first line, before any request, names the tree's precisions,
+``inference.PRECISIONS``); end of input ends it. Requests:
+
+- ``{"iteration": PRECISION}``: one ER iteration, in ms: 50 iterations on the window of ``bench
+  pvrnn`` (model pfsm_seed0, 100 steps, seed 0), from the same start each time, divided by 50;
+  answered ``{"ms": ...}``;
+- ``{"episode": PRECISION, "steps": N}``: one episode of the default task (Task 1) of N network
+  steps (adaptive, seed 0); answered ``{"steps_s": ..., "er_s": ...}``, its step loop's seconds
+  and the part of them spent in the ER kernel (``FastWindow.optimise``, timed around each call).
+
+Anything the tree prints goes to stderr: stdout carries the answers only.
 """
 
 from __future__ import annotations
@@ -16,7 +23,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import statistics
 import sys
 import tempfile
 import time
@@ -32,11 +38,10 @@ def _fast_window(FastWindow, m64, T: int, numerics):
 def main() -> int:
     p = argparse.ArgumentParser()
     p.add_argument("tree")
-    p.add_argument("--out", required=True)
-    p.add_argument("--reps", type=int, default=7)
-    p.add_argument("--steps", type=int, default=600)
     args = p.parse_args()
     tree = Path(args.tree).resolve()
+    answers = os.fdopen(os.dup(sys.stdout.fileno()), "w")
+    sys.stdout = sys.stderr  # whatever the tree prints stays out of the answers
     import numpy as np
     import torch
 
@@ -53,25 +58,14 @@ def main() -> int:
 
     torch.set_num_threads(1)
     model_path = tree / "models" / "pfsm_seed0.pt"
-    model, _ = load_model(model_path)
-    m64 = model.double()
+    m64 = load_model(model_path)[0].double()
     rng = np.random.default_rng(0)
     T, n_it = 100, 50
     a = rng.normal(0, 0.3, (T, 12)); eps = rng.normal(size=(T, 6))
     x = render_cycles(sample_pfsm(5, rng))[:T]
     st = [np.zeros(60), np.zeros(60), np.zeros(30), np.zeros(30)]
-    out = {"tree": str(tree), "iteration_ms": {}, "episode_steps_s": {}, "steps": args.steps}
     aa = a.copy()
-    for prec in PRECISIONS:
-        fast = _fast_window(FastWindow, m64, T, PRECISIONS[prec])
-        times = []
-        for r in range(args.reps + 1):  # the first compiles
-            aa[:] = a
-            t = time.perf_counter()
-            fast.optimise(aa, eps, x, st, False, (1.0, 1.0), n_it, 0.03)
-            if r:
-                times.append((time.perf_counter() - t) / n_it * 1e3)
-        out["iteration_ms"][prec] = statistics.median(times)
+    windows = {}
     er_s = [0.0]
     optimise = FastWindow.optimise
 
@@ -81,17 +75,35 @@ def main() -> int:
             return optimise(self, *a, **k)
         finally:
             er_s[0] += time.perf_counter() - t
-    FastWindow.optimise = timed_optimise
-    out["episode_er_s"] = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        for prec in PRECISIONS:
-            er_s[0] = 0.0
-            res = run_episode(default_task(), model_path, policy="adaptive", seed=0, steps=args.steps,
+
+    def iteration(prec: str) -> dict:
+        if prec not in windows:
+            windows[prec] = _fast_window(FastWindow, m64, T, PRECISIONS[prec])
+        aa[:] = a
+        t = time.perf_counter()
+        optimise(windows[prec], aa, eps, x, st, False, (1.0, 1.0), n_it, 0.03)
+        return {"ms": (time.perf_counter() - t) / n_it * 1e3}
+
+    def episode(prec: str, steps: int, tmp: str) -> dict:
+        er_s[0] = 0.0
+        FastWindow.optimise = timed_optimise
+        try:
+            res = run_episode(default_task(), model_path, policy="adaptive", seed=0, steps=steps,
                               out_path=os.path.join(tmp, f"{prec}.mcap"), force=True,
                               overrides={"inference.precision": prec})
-            out["episode_steps_s"][prec] = res.steps_s
-            out["episode_er_s"][prec] = er_s[0]
-    Path(args.out).write_text(json.dumps(out))
+        finally:
+            FastWindow.optimise = optimise
+        return {"steps_s": res.steps_s, "er_s": er_s[0]}
+
+    def answer(obj) -> None:
+        answers.write(json.dumps(obj) + "\n")
+        answers.flush()
+
+    answer({"tree": str(tree), "precisions": list(PRECISIONS)})
+    with tempfile.TemporaryDirectory() as tmp:
+        for line in sys.stdin:
+            req = json.loads(line)
+            answer(iteration(req["iteration"]) if "iteration" in req else episode(req["episode"], req["steps"], tmp))
     return 0
 
 
