@@ -68,13 +68,16 @@ def _env_loop(n_net: int) -> float:
     from torobo_sim.env.task import default_task, make_task
     from torobo_sim.robot.joints import denormalise
 
-    task = make_task("bench", ["interaction"] * n_net, ["B"] * n_net, default_task().human)
-    env = make_env(task)
+    env = make_env(make_task("bench", ["interaction"] * n_net, ["B"] * n_net, default_task().human))
     env.reset()
-    action = denormalise(np.zeros(4))
+    return _x_real_time(env.step, denormalise(np.zeros(4)), n_net)
+
+
+def _x_real_time(step, action, n_net: int) -> float:
+    """``n_net`` network steps of ``step(action)`` as a multiple of real time."""
     t0 = time.perf_counter()
     for _ in range(n_net):
-        env.step(action)
+        step(action)
     return n_net * 50 * 0.002 / (time.perf_counter() - t0)
 
 
@@ -89,11 +92,7 @@ def _simulation_loop(n_net: int, compiled: bool) -> float:
     if sim.physics.compiled() != compiled:
         raise RuntimeError("bench sim: the compiled physics loop is not available here (env/mujoco_c.py)")
     sim.reset()
-    action = denormalise(np.zeros(4))
-    t0 = time.perf_counter()
-    for _ in range(n_net):
-        sim.step(action)
-    return n_net * 50 * 0.002 / (time.perf_counter() - t0)
+    return _x_real_time(sim.step, denormalise(np.zeros(4)), n_net)
 
 
 def run(quick: bool = False) -> dict:

@@ -209,7 +209,7 @@ class ToroboPhysics(dm_mujoco.Physics):
         mujoco.mj_forward(m, d)
 
     def _python_steps(self, nstep, u, xfrc, qpos, qvel, adr, lo, hi, margin, warnings, bad, bad0):
-        """``_physics_steps`` as a Python loop, for a human whose ``physics_step`` is Python."""
+        """``_physics_steps`` as a Python loop of the same calls, where ``compiled()`` is False."""
         m, d = self._m, self._d
         step1, step2 = mujoco.mj_step1, mujoco.mj_step2
         ctrl, human = self.controller.physics_step, self.human.physics_step
