@@ -15,7 +15,8 @@ line on stdout (the first line, before any request, names the tree's precisions,
   steps (adaptive, seed 0); answered ``{"steps_s": ..., "er_s": ...}``, its step loop's seconds
   and the part of them spent in the ER kernel (``FastWindow.optimise``, timed around each call).
 
-Anything the tree prints goes to stderr: stdout carries the answers only.
+Anything the tree prints goes to stderr (file descriptor 1 is pointed there): stdout carries the
+answers only.
 """
 
 from __future__ import annotations
@@ -40,8 +41,9 @@ def main() -> int:
     p.add_argument("tree")
     args = p.parse_args()
     tree = Path(args.tree).resolve()
-    answers = os.fdopen(os.dup(sys.stdout.fileno()), "w")
-    sys.stdout = sys.stderr  # whatever the tree prints stays out of the answers
+    answers = os.fdopen(os.dup(1), "w")
+    os.dup2(2, 1)  # whatever the tree prints, from Python or from C (MuJoCo's warnings), goes to stderr
+    sys.stdout = sys.stderr
     import numpy as np
     import torch
 
