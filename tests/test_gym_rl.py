@@ -136,7 +136,7 @@ def test_meta_prior_kernels_load_from_the_cache_in_a_second_process():
     _probe("meta_prior", env)  # fills numba's cache if this checkout's is empty
     second, err = _probe("meta_prior", env)
     assert "compiling kernels" not in err
-    assert set(second) == {"_optimise", "_human_kernel", "_control_kernel", "_forces_fault", "_state_fault"}
+    assert set(second) == {"_optimise", "_physics_steps"}  # the physics' kernels are compiled into _physics_steps
     assert all(misses == 0 and hits > 0 for hits, misses in second.values()), second
 
 

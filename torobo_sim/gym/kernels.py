@@ -14,18 +14,29 @@ import importlib
 import sys
 
 # (module, kernel): the dispatchers each level's step calls (inline helpers are compiled into them).
-ROBOT_KERNELS = (("torobo_sim.human.scripted", "_human_kernel"), ("torobo_sim.robot.controller", "_control_kernel"),
-                 ("torobo_sim.env.sim", "_forces_fault"), ("torobo_sim.env.sim", "_state_fault"))
+# The physics enters numba once per network step, through _physics_steps (the controller's and the
+# human's kernels and the checks are compiled into it); where MuJoCo's C library is not found
+# (env/mujoco_c.py), the Python loop calls each of those per physics step instead.
+COMPILED_LOOP = (("torobo_sim.env.sim", "_physics_steps"),)
+PYTHON_LOOP = (("torobo_sim.human.scripted", "_human_kernel"), ("torobo_sim.robot.controller", "_control_kernel"),
+               ("torobo_sim.env.sim", "_forces_fault"), ("torobo_sim.env.sim", "_state_fault"))
 # The error regression enters numba once per ER step, through _optimise (its callees are linked into it).
 NETWORK_KERNELS = (("torobo_sim.pvrnn.fast", "_optimise"),)
-LEVELS = {"robot": (ROBOT_KERNELS, 5), "meta_prior": (ROBOT_KERNELS + NETWORK_KERNELS, 45)}
+LEVELS = {"robot": ((), 5), "meta_prior": (NETWORK_KERNELS, 45)}  # level: (kernels besides the physics', s)
 
 _announced: set[str] = set()
 
 
+def kernels(level: str) -> tuple:
+    """The (module, kernel) names of ``level`` ('robot' or 'meta_prior')."""
+    from torobo_sim.env import mujoco_c
+
+    return (COMPILED_LOOP if mujoco_c.AVAILABLE else PYTHON_LOOP) + LEVELS[level][0]
+
+
 def dispatchers(level: str) -> list:
     """The numba dispatchers of ``level`` ('robot' or 'meta_prior')."""
-    return [getattr(importlib.import_module(m), name) for m, name in LEVELS[level][0]]
+    return [getattr(importlib.import_module(m), name) for m, name in kernels(level)]
 
 
 def is_cached(dispatcher) -> bool:
