@@ -209,3 +209,18 @@ def test_the_worker_refuses_a_tree_it_did_not_import(tmp_path):
 
 def test_a_slower_setting_is_said_to_be_slower():
     assert docgen._faster(1.25) == "1.25x faster" and docgen._faster(0.8) == "1.25x slower"
+
+
+def test_the_worker_answers_requests_until_its_input_ends():
+    """``bench kernel``'s worker stays up: its precisions first, then one answer per request."""
+    from torobo_sim.bench.kernel import _Worker
+    from torobo_sim.paths import ROOT
+
+    w = _Worker(ROOT)
+    try:
+        assert w.precisions[:2] == ["float64", "float32"]
+        first, second = w.ask(iteration="float64"), w.ask(iteration="float64")  # one precision: one compile at most
+        assert first["ms"] > 0 and second["ms"] > 0
+    finally:
+        w.close()
+    assert w.proc.returncode == 0

@@ -85,9 +85,14 @@ class _Worker:
         return json.loads(line)
 
     def close(self) -> None:
+        """End of input ends the worker (after the request in hand, if any: a minute at most)."""
         if self.proc.stdin:
             self.proc.stdin.close()
-        self.proc.wait()
+        try:
+            self.proc.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
 
 
 def run(quick: bool = False, before: str = BEFORE) -> dict:
