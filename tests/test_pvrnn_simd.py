@@ -107,12 +107,31 @@ def test_float32_storage_of_a_float32_valued_model_gives_the_same_bits():
     model, _ = load_model(SHIPPED)
     m64 = copy.deepcopy(model).double()
     compact = K.FastWindow(m64, 100)
+    compact.fw = K.Weights.from_model(m64, np.float64, compact=True)
     assert compact.fw.storage is np.float32 and compact.fw.dtype is np.float64
     full = K.FastWindow(m64, 100)
     full.fw = K.Weights.from_model(m64, np.float64, compact=False)
     assert full.fw.storage is np.float64
     for x, y in zip(_er_outputs(compact), _er_outputs(full)):
         assert np.array_equal(x, y)
+
+
+def test_fast_window_stores_the_weights_as_the_probe_finds_faster(monkeypatch):
+    model, _ = load_model(SHIPPED)
+    m64 = copy.deepcopy(model).double()
+    for faster, storage in ((True, np.float32), (False, np.float64)):
+        monkeypatch.setattr(K, "compact_is_faster", lambda *a, faster=faster, **k: faster)
+        window = K.FastWindow(m64, 100)
+        assert window.fw.storage is storage and window.fw.dtype is np.float64
+        window.load_model(m64)
+        assert window.fw.storage is storage
+    monkeypatch.undo()
+    monkeypatch.setattr(K, "_STORAGE", {})
+    answer = K.compact_is_faster(m64, 100)  # measured on this core: either answer, once per process
+    assert isinstance(answer, bool) and list(K._STORAGE.values()) == [answer]
+    monkeypatch.setattr(K, "_optimise", None)  # a second question measures nothing
+    assert K.compact_is_faster(m64, 100) is answer
+    assert K.FastWindow(copy.deepcopy(model), 100, np.float32).fw.storage is np.float32  # float32 arithmetic: no probe
 
 
 def test_weights_that_are_not_float32_values_stay_float64():
@@ -136,6 +155,8 @@ def test_a_batch_of_mixed_storage_gives_each_problem_its_own_result():
     probs = [problem(), problem()]
     alone = [copy.deepcopy(p) for p in probs]
     windows = [K.FastWindow(m64, 100), K.FastWindow(adapted, 100)]
+    windows[0].fw = K.Weights.from_model(m64, np.float64, compact=True)
+    assert [w.fw.storage for w in windows] == [np.float32, np.float64]
     F = K.optimise_batch(windows, probs, 10, [0.03, 0.03])
     F_alone = [K.FastWindow(m, 100).optimise(*p, 10, 0.03) for m, p in zip((m64, adapted), alone)]
     assert np.array_equal(F, np.array(F_alone))

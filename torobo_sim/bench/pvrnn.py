@@ -11,7 +11,8 @@ one run. Figures:
   in float32 (``fast_precision``; ``[inference] precision = "float32"``), and
   ``fast_float64_ms`` the same in float64 (the default, the reference numerics), and
   ``fast_float64_fastexp_ms`` in float64 with the polynomial exp (``precision =
-  "float64-fastexp"``), all three side by side;
+  "float64-fastexp"``), all three side by side; ``float64_weight_storage`` the type the float64
+  kernels' weight matrices are stored in on this core (``fast.compact_is_faster``: the same bits either way);
 - ``er_step_ms``: one ``ErrorRegression.step`` at the default settings (float64), window full,
   and ``er_step_float32_ms`` the same in float32;
 - ``four_models_step_ms``: one step of 4 models (sequential, one core) and the steps/s it allows;
@@ -179,6 +180,7 @@ def run(quick: bool = False) -> dict:
     for prec, key in ((FAST, "fast_ms"), ("float64", "fast_float64_ms"),
                       ("float64-fastexp", "fast_float64_fastexp_ms")):  # side by side
         res[key] = 1e3 * _median_time(fast_iters(FastWindow(m64, T, *PRECISIONS[prec])), rep) / n_it
+    res["float64_weight_storage"] = np.dtype(FastWindow(m64, T).fw.storage).name
     res["ratio_float64_over_fast"] = res["fast_float64_ms"] / res["fast_ms"]
     res["ratio_float64_over_fastexp"] = res["fast_float64_ms"] / res["fast_float64_fastexp_ms"]
     res["roofline"] = _roofline(model.config, T, {"float64": res["fast_float64_ms"], "float32": res["fast_ms"],
@@ -233,6 +235,7 @@ def run(quick: bool = False) -> dict:
     print(f"{'  fast, float64-fastexp (numba)':34s} {res['fast_float64_fastexp_ms']:9.3f} "
           f"{res['fast_float64_fastexp_ms'] / res['fast_ms']:8.1f}")
     print(f"{'  fast, float32 (numba, incl. Adam)':34s} {res['fast_ms']:9.3f} {1.0:8.1f}  (goal <= 0.21)")
+    print(f"float64 weights stored in {res['float64_weight_storage']} on this core (measured: the same bits either way)")
     roof = res["roofline"]
     print(f"roofline ({roof['cpu']['model']}, numba target {roof['cpu']['numba_target']}; "
           f"{roof['macs_per_iteration']:,} multiply-adds per iteration): " + ", ".join(

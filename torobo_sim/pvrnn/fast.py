@@ -31,9 +31,10 @@ Layout:
   without fastmath).
 - Every array of ``Weights`` and ``Buffers`` starts on a cache line (``ALIGN``), and so does
   every padded row: no vector load of a row straddles two lines.
-- ``FastWindow`` stores a float32-valued model's weight matrices in float32 under float64
+- ``FastWindow`` may store a float32-valued model's weight matrices in float32 under float64
   arithmetic (``Weights.from_model``'s ``compact``): every element is widened as it is read, so
-  the results are those of float64 storage, bit for bit.
+  the results are those of float64 storage, bit for bit. Which storage runs faster depends on
+  the core, so it is measured (``compact_is_faster``).
 """
 
 from __future__ import annotations
@@ -777,17 +778,63 @@ def _optimise(fw, buf, win, iterations, lr):
 # ---------------------------------------------------------------- the Python face
 
 
+STORAGE_PAIRS = 7  # the storage probe (``compact_is_faster``): alternated timings per storage,
+STORAGE_ITERATIONS = 5  # of this many ER iterations each,
+STORAGE_MARGIN = 0.97  # float64 storage is taken only where its paired median time is below this fraction
+_STORAGE: dict = {}  # (configuration, exp, T_max) -> the probe's answer, once per process
+
+
+def compact_is_faster(model, T_max: int = 100, fast_exp: bool = False) -> bool:
+    """Whether float32 storage of a float32-valued model's weight matrices (``Weights.from_model``'s
+    ``compact``) runs float64 ER faster on this core than float64 storage. The two give the same
+    bits, and which is faster depends on the core (docs/fast_path.md, "float32 storage"): float32
+    storage halves the bytes the recurrence loads, and costs a widening of every element it reads.
+
+    Measured, once per process and model configuration: ``STORAGE_PAIRS`` alternated timings of
+    ``STORAGE_ITERATIONS`` iterations of ``_optimise`` per storage, on a window drawn from a fixed
+    seed (0; a timing probe: its values reach no result); compact unless float64 storage's median
+    time over compact's, pair by pair, is below ``STORAGE_MARGIN``."""
+    key = (repr(model.config), fast_exp, T_max)
+    if key not in _STORAGE:
+        import time
+        fws = [Weights.from_model(model, np.float64, compact=c, fast_exp=fast_exp) for c in (True, False)]
+        bufs = [Buffers.allocate(fw, T_max) for fw in fws]
+        rng = np.random.default_rng(0)
+        c = model.config
+        a = rng.normal(0, 0.3, (T_max, 2 * sum(c.z_sizes)))
+        eps = rng.normal(size=(T_max, sum(c.z_sizes)))
+        x = rng.uniform(-1, 1, (T_max, c.out_dim))
+        state0 = [np.zeros(D) for D in c.d_sizes for _ in (0, 1)]
+
+        def seconds(i):
+            win = make_window(a.copy(), eps, x, state0, False, (1.0, 1.0))
+            t = time.perf_counter()
+            _optimise(fws[i], bufs[i], win, STORAGE_ITERATIONS, 0.1)
+            return time.perf_counter() - t
+        seconds(0); seconds(1)  # compiled or loaded
+        ratios = [seconds(1) / seconds(0) for _ in range(STORAGE_PAIRS)]
+        _STORAGE[key] = not float(np.median(ratios)) < STORAGE_MARGIN
+    return _STORAGE[key]
+
+
 class FastWindow:
-    """The fast path for one model: loss, gradient and ER optimisation over a window."""
+    """The fast path for one model: loss, gradient and ER optimisation over a window. A
+    float32-valued model's weights under float64 arithmetic are stored in whichever type runs
+    faster on this core (``compact_is_faster``): the same bits either way."""
 
     def __init__(self, model, T_max: int = 100, dtype=np.float64, fast_exp: bool = False):
-        self.fw = Weights.from_model(model, dtype, compact=True, fast_exp=fast_exp)
-        self.buf = Buffers.allocate(self.fw, T_max)
         self.T_max = T_max
+        self.fw = self._weights(model, dtype, fast_exp)
+        self.buf = Buffers.allocate(self.fw, T_max)
+
+    def _weights(self, model, dtype, fast_exp) -> Weights:
+        compact = (dtype == np.float64 and _float32_valued(model)
+                   and compact_is_faster(model, self.T_max, fast_exp))
+        return Weights.from_model(model, dtype, compact=compact, fast_exp=fast_exp)
 
     def load_model(self, model) -> None:
         """New weights (of the same configuration) from ``model``, from the next call on."""
-        self.fw = Weights.from_model(model, self.fw.dtype, compact=True, fast_exp=self.fw.fast_exp)
+        self.fw = self._weights(model, self.fw.dtype, self.fw.fast_exp)
 
     def window(self, a, eps, x, state0, t0, w, pw=None) -> Window:
         """``pw``: the joint precisions weighting F's reconstruction term (None: the study's F)."""

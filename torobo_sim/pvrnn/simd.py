@@ -32,8 +32,9 @@ several, lane for lane).
 
 ``M`` may be stored in float32 while ``v`` and ``out`` are float64: each element is widened to
 float64 as it is loaded, which is exact, so the result is bit for bit that of the float64
-matrix (``fast.Weights.from_model``'s float32 storage: half the bytes, so the weights stay in the
-L1 cache). Measured in docs/fast_path.md, "Where the time goes".
+matrix (``fast.Weights.from_model``'s float32 storage: half the bytes to load, and a widening of
+each element, which ``fast.compact_is_faster`` weighs on the core at hand). Measured in
+docs/fast_path.md, "Where the time goes".
 
 Beside it, the small LLVM pieces the fast path's other intrinsics share (``libm_exp``, ``fast``'s
 float32 exp, ``bench/roofline``'s probe): ``splat``, ``bitcast`` and ``llvm_fma``.
