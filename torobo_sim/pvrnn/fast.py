@@ -143,8 +143,8 @@ class Weights(NamedTuple):
         float64 and every weight is a float32 value (the shipped models are trained and saved in
         float32), the weight matrices are stored in float32 (biases and tau stay in ``dtype``).
         The kernels widen each element to float64 as they read it, which is exact, so every result
-        is bit for bit that of float64 storage, with half the bytes to load (the recurrence's
-        weights then fit the L1 cache: docs/fast_path.md, "Where the time goes")."""
+        is bit for bit that of float64 storage, with half the bytes to load and a widening per
+        element (which is faster depends on the core: ``compact_is_faster``)."""
         storage = np.float32 if compact and dtype == np.float64 and _float32_valued(model) else dtype
 
         def n(t, as_=dtype):
