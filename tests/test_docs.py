@@ -88,6 +88,24 @@ def test_the_machines_table_has_a_row_per_machine_and_precision(tmp_path):
         docgen.pvrnn_machines(bench)
 
 
+def test_the_storage_table_lists_the_records_with_the_choice_and_names_the_others(tmp_path):
+    bench = tmp_path / "benchmarks"
+    for name in ("a", "b"):
+        (bench / "machines" / name).mkdir(parents=True)
+    (bench / "pvrnn.json").write_text(_pvrnn_record("Old CPU", "znver3", 0.3, 0.25, 0.15, 0.2))
+    for name, chosen, probe, whole in (("a", "float64", 0.7, 0.9), ("b", "float32", 1.2, 0.98)):
+        rec = json.loads(_pvrnn_record(f"CPU {name}", "rocketlake", 0.2, 0.15, 0.1, 0.14, width=512))
+        rec["pvrnn"]["storage"] = {"chosen": chosen, "probe_float64_over_float32": probe,
+                                   "iteration_float64_over_float32": whole, "chosen_is_faster": name == "a"}
+        (bench / "machines" / name / "pvrnn.json").write_text(json.dumps(rec))
+    lines = docgen.pvrnn_storage(bench).splitlines()
+    rows = [line for line in lines if line.startswith("| CPU")]
+    assert rows[0].endswith("machines/a/pvrnn.json) | float64 | 0.70 | 0.90 | yes |")
+    assert rows[1].endswith("machines/b/pvrnn.json) | float32 | 1.20 | 0.98 | no |")
+    assert lines[-1] == ("Made before `FastWindow` chose (float32 storage throughout): "
+                         "[`benchmarks/pvrnn.json`](benchmarks/pvrnn.json).")
+
+
 def _card(name, data, bar_applies=True, passes=True):
     return {"name": name, "data": data, "epochs": 10, "wall_time_s": 12.4,
             "final_loss_terms": {"loss": 0.5, "recon": 0.25, "kl1": 0.125, "kl2": 0.0625},

@@ -127,10 +127,13 @@ def test_fast_window_stores_the_weights_as_the_probe_finds_faster(monkeypatch):
         assert window.fw.storage is storage
     monkeypatch.undo()
     monkeypatch.setattr(K, "_STORAGE", {})
-    answer = K.compact_is_faster(m64, 100)  # measured on this core: either answer, once per process
-    assert isinstance(answer, bool) and list(K._STORAGE.values()) == [answer]
-    monkeypatch.setattr(K, "_optimise", None)  # a second question measures nothing
-    assert K.compact_is_faster(m64, 100) is answer
+    ratio = K.storage_ratio(m64)  # measured on this core: either storage may win, once per process
+    assert ratio > 0 and list(K._STORAGE.values()) == [ratio]
+    monkeypatch.setattr(K, "_recurrence_products", None)  # a second question measures nothing
+    assert K.storage_ratio(m64) == ratio
+    for r, compact in ((K.STORAGE_MARGIN - 0.01, False), (K.STORAGE_MARGIN, True), (1.2, True)):
+        K._STORAGE[repr(m64.config)] = r
+        assert K.compact_is_faster(m64) is compact
     assert K.FastWindow(copy.deepcopy(model), 100, np.float32).fw.storage is np.float32  # float32 arithmetic: no probe
 
 

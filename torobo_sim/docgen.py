@@ -19,6 +19,8 @@ Blocks:
   time goes, block by block, from ``docs/benchmarks/pvrnn.json``;
 - ``pvrnn-machines``: the ER iteration's efficiency on each machine with a ``bench pvrnn``
   record (``docs/benchmarks/pvrnn.json`` and ``docs/benchmarks/machines/*/pvrnn.json``);
+- ``pvrnn-storage``: on each machine whose ``bench pvrnn`` record has it, the float64 weight
+  storage ``FastWindow`` chose, the probe's ratio and whole iterations both ways;
 - ``study-sizes``: each study's planned runs and network steps, from ``studies/*.toml``;
 - ``calibration-human``, ``calibration-regulation``: the calibration records of ``torobo-sim
   calibrate`` (``analysis/calibration/*_human.json``, ``analysis/calibration/*_regulation.json``),
@@ -459,6 +461,32 @@ def pvrnn_machines(bench_dir: Path = BENCH_DIR) -> str:
                    f">= {100 * target:.0f} % of peak"), rows)
 
 
+def pvrnn_storage(bench_dir: Path = BENCH_DIR) -> str:
+    """Per machine with a ``bench pvrnn`` record that has ``storage`` (the records of
+    ``pvrnn_machines``): the float64 weight storage ``FastWindow`` chose there, the probe's time
+    ratio of float64 over float32 storage, the same ratio for whole ER iterations, and whether
+    the chosen storage is the faster one in them; then the records made before the choice."""
+    files = [bench_dir / "pvrnn.json"] + sorted((bench_dir / "machines").glob("*/pvrnn.json"))
+    rows, older = [], []
+    for f in files:
+        data = _bench("pvrnn", f.parent)
+        rel = f.relative_to(bench_dir.parent).as_posix()
+        where = f"[`{rel}`]({rel})"
+        st = data.get("storage")
+        if st is None:
+            older.append(where)
+            continue
+        cpu = data["roofline"]["cpu"]
+        rows.append((f"{_cell(cpu['model'])} (`{cpu['numba_target']}`), {where}", st["chosen"],
+                     f"{st['probe_float64_over_float32']:.2f}", f"{st['iteration_float64_over_float32']:.2f}",
+                     "yes" if st["chosen_is_faster"] else "no"))
+    head = ("machine, record", "float64 weights stored in", "float64 / float32 storage, probe",
+            "float64 / float32 storage, whole iterations", "chosen is the faster")
+    table = _table(head, rows) if rows else "No record has the storage figures yet.\n"
+    return table + (f"\nMade before `FastWindow` chose (float32 storage throughout): {_listed(older)}.\n"
+                    if older else "")
+
+
 def study_sizes_table() -> str:
     """Each shipped study's planned runs and network steps (``runner.study.study_size``), and
     the total of the studies that run into their own folder (those sharing another study's
@@ -728,6 +756,7 @@ def render(name: str, bench_dir: Path = BENCH_DIR) -> str:
              "task-fields": task_fields_table, "kernel-before-after": lambda: kernel_table(bench_dir),
              "study-sizes": study_sizes_table, "pvrnn-profile": lambda: pvrnn_profile(bench_dir),
              "pvrnn-machines": lambda: pvrnn_machines(bench_dir),
+             "pvrnn-storage": lambda: pvrnn_storage(bench_dir),
              "kernel-side-by-side": lambda: kernel_side_by_side(bench_dir),
              "calibration-human": calibration_human_table, "calibration-regulation": calibration_regulation_table,
              "baseline-planted": baseline_planted_table, "robot-characterization": robot_characterization,
@@ -744,7 +773,8 @@ def render(name: str, bench_dir: Path = BENCH_DIR) -> str:
     if name.startswith("weights-norm-"):
         return weights_norm_table(name[len("weights-norm-"):])
     raise UserError(f"unknown generated block {name!r}: expected commands, command-usage, step-fields, states-fields, "
-                    "task-fields, kernel-before-after, kernel-side-by-side, study-sizes, pvrnn-profile, pvrnn-machines, calibration-human, "
+                    "task-fields, kernel-before-after, kernel-side-by-side, study-sizes, pvrnn-profile, pvrnn-machines, pvrnn-storage, "
+                    "calibration-human, "
                     "calibration-regulation, baseline-planted, robot-characterization, er-characterization, bench-SUITE, "
                     "bench-SUITE-MACHINE, "
                     "kernel-side-by-side-MACHINE, model-cards-DATA or weights-norm-DATA")

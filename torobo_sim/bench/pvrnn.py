@@ -11,8 +11,13 @@ one run. Figures:
   in float32 (``fast_precision``; ``[inference] precision = "float32"``), and
   ``fast_float64_ms`` the same in float64 (the default, the reference numerics), and
   ``fast_float64_fastexp_ms`` in float64 with the polynomial exp (``precision =
-  "float64-fastexp"``), all three side by side; ``float64_weight_storage`` the type the float64
-  kernels' weight matrices are stored in on this core (``fast.compact_is_faster``: the same bits either way);
+  "float64-fastexp"``), all three side by side;
+- ``storage``: how the float64 kernels store the shipped model's weight matrices on this core
+  (``chosen``, by ``fast.compact_is_faster``: the same bits either way), the probe's time ratio
+  of float64 over float32 storage (``probe_float64_over_float32``, ``fast.storage_ratio``), the
+  same ratio for whole float64 ER iterations, paired and alternated
+  (``iteration_float64_over_float32``), and whether the chosen storage is the faster one there
+  (``chosen_is_faster``);
 - ``er_step_ms``: one ``ErrorRegression.step`` at the default settings (float64), window full,
   and ``er_step_float32_ms`` the same in float32;
 - ``four_models_step_ms``: one step of 4 models (sequential, one core) and the steps/s it allows;
@@ -119,6 +124,32 @@ def _batched_steps(obs, T: int, repeats: int, precision: str) -> dict:
     return out
 
 
+def _storage(m64, T: int, fast_iters, repeats: int) -> dict:
+    """The float64 weight storage ``FastWindow`` chooses here, the probe's ratio, and whole ER
+    iterations with each storage, alternated, as the median of the paired time ratios."""
+    from torobo_sim.pvrnn import fast
+
+    windows = []
+    for compact in (True, False):
+        w = fast.FastWindow(m64, T)
+        w.fw = fast.Weights.from_model(m64, np.float64, compact=compact)
+        windows.append(fast_iters(w))
+    for go in windows:
+        go()
+    ratios = []
+    for _ in range(repeats):
+        t = [time.perf_counter()]
+        for go in windows:
+            go()
+            t.append(time.perf_counter())
+        ratios.append((t[2] - t[1]) / (t[1] - t[0]))
+    chosen = np.dtype(fast.FastWindow(m64, T).fw.storage).name
+    iteration = float(np.median(ratios))
+    return {"chosen": chosen, "probe_float64_over_float32": fast.storage_ratio(m64),
+            "iteration_float64_over_float32": iteration,
+            "chosen_is_faster": (chosen == "float64") == (iteration < 1.0)}
+
+
 def _roofline(config, T: int, iteration_ms: dict) -> dict:
     """The ER iteration against this core's probed FMA peak (``bench.roofline``), per precision,
     measured right after the iterations themselves."""
@@ -180,7 +211,7 @@ def run(quick: bool = False) -> dict:
     for prec, key in ((FAST, "fast_ms"), ("float64", "fast_float64_ms"),
                       ("float64-fastexp", "fast_float64_fastexp_ms")):  # side by side
         res[key] = 1e3 * _median_time(fast_iters(FastWindow(m64, T, *PRECISIONS[prec])), rep) / n_it
-    res["float64_weight_storage"] = np.dtype(FastWindow(m64, T).fw.storage).name
+    res["storage"] = _storage(m64, T, fast_iters, rep)
     res["ratio_float64_over_fast"] = res["fast_float64_ms"] / res["fast_ms"]
     res["ratio_float64_over_fastexp"] = res["fast_float64_ms"] / res["fast_float64_fastexp_ms"]
     res["roofline"] = _roofline(model.config, T, {"float64": res["fast_float64_ms"], "float32": res["fast_ms"],
@@ -235,7 +266,10 @@ def run(quick: bool = False) -> dict:
     print(f"{'  fast, float64-fastexp (numba)':34s} {res['fast_float64_fastexp_ms']:9.3f} "
           f"{res['fast_float64_fastexp_ms'] / res['fast_ms']:8.1f}")
     print(f"{'  fast, float32 (numba, incl. Adam)':34s} {res['fast_ms']:9.3f} {1.0:8.1f}  (goal <= 0.21)")
-    print(f"float64 weights stored in {res['float64_weight_storage']} on this core (measured: the same bits either way)")
+    st = res["storage"]
+    print(f"float64 weights stored in {st['chosen']} on this core (the same bits either way): float64 over float32 "
+          f"storage {st['probe_float64_over_float32']:.2f} in the probe, {st['iteration_float64_over_float32']:.2f} "
+          f"in whole iterations; the chosen storage is {'' if st['chosen_is_faster'] else 'not '}the faster")
     roof = res["roofline"]
     print(f"roofline ({roof['cpu']['model']}, numba target {roof['cpu']['numba_target']}; "
           f"{roof['macs_per_iteration']:,} multiply-adds per iteration): " + ", ".join(

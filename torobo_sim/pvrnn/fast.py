@@ -778,43 +778,80 @@ def _optimise(fw, buf, win, iterations, lr):
 # ---------------------------------------------------------------- the Python face
 
 
-STORAGE_PAIRS = 7  # the storage probe (``compact_is_faster``): alternated timings per storage,
-STORAGE_ITERATIONS = 5  # of this many ER iterations each,
-STORAGE_MARGIN = 0.97  # float64 storage is taken only where its paired median time is below this fraction
-_STORAGE: dict = {}  # (configuration, exp, T_max) -> the probe's answer, once per process
+STORAGE_PAIRS = 11  # the storage probe (``storage_ratio``): alternated timings per storage,
+STORAGE_STEPS = 200  # of this many steps of the recurrence's products each;
+STORAGE_MARGIN = 0.97  # float64 storage is taken only where its median time ratio is below this
+_STORAGE: dict = {}  # model configuration -> the probe's ratio, once per process
 
 
-def compact_is_faster(model, T_max: int = 100, fast_exp: bool = False) -> bool:
-    """Whether float32 storage of a float32-valued model's weight matrices (``Weights.from_model``'s
-    ``compact``) runs float64 ER faster on this core than float64 storage. The two give the same
-    bits, and which is faster depends on the core (docs/fast_path.md, "float32 storage"): float32
-    storage halves the bytes the recurrence loads, and costs a widening of every element it reads.
+@nb.njit(**NJ)
+def _recurrence_products(fw, v, steps):
+    """The state recurrence's matrix-vector products alone, in its shapes and order: per step the
+    forward's (each layer's inputs times its ``WT``), then as many steps of the backward's (each
+    layer's drive gradient times its ``Wp``); every step's inputs are the last step's outputs,
+    0.5 + 1e-3 u (bounded, never subnormal), so that each step waits on the last as in the
+    recurrence. ``v``: (forward inputs, outputs, ..., backward inputs, outputs, ...) per layer,
+    float64. ``storage_ratio``'s probe: its values reach no result."""
+    L1, L2 = fw.layers
+    f1, u1, f2, u2, b1, o1, b2, o2 = v
+    half = u1.dtype.type(0.5); s = u1.dtype.type(1e-3)
+    for t in range(steps):
+        u1[:] = 0.0
+        u2[:] = 0.0
+        _acc_vec_mat(f1, L1.WT, u1, L1.WT.shape[0], L1.WT.shape[1])
+        _acc_vec_mat(f2, L2.WT, u2, L2.WT.shape[0], L2.WT.shape[1])
+        for i in range(min(f1.shape[0], u1.shape[0])):
+            f1[i] = half + s * u1[i]
+        for i in range(min(f2.shape[0], u2.shape[0])):
+            f2[i] = half + s * u2[i]
+    for t in range(steps):
+        o1[:] = 0.0
+        o2[:] = 0.0
+        _acc_vec_mat(b1, L1.Wp, o1, L1.Wp.shape[0], L1.Wp.shape[1])
+        _acc_vec_mat(b2, L2.Wp, o2, L2.Wp.shape[0], L2.Wp.shape[1])
+        for i in range(b1.shape[0]):
+            b1[i] = half + s * o1[i]
+        for i in range(b2.shape[0]):
+            b2[i] = half + s * o2[i]
 
-    Measured, once per process and model configuration: ``STORAGE_PAIRS`` alternated timings of
-    ``STORAGE_ITERATIONS`` iterations of ``_optimise`` per storage, on a window drawn from a fixed
-    seed (0; a timing probe: its values reach no result); compact unless float64 storage's median
-    time over compact's, pair by pair, is below ``STORAGE_MARGIN``."""
-    key = (repr(model.config), fast_exp, T_max)
+
+def storage_ratio(model) -> float:
+    """How long the float64 kernels' weight-dependent work takes with float64 storage of a
+    float32-valued model's weight matrices, over float32 storage (``Weights.from_model``'s
+    ``compact``), on this core. The two storages give the same bits; float32 storage halves the
+    bytes the recurrence loads and costs a widening of every element it reads, and which costs
+    more depends on the core (docs/fast_path.md, "float32 storage").
+
+    Measured once per process and model configuration, on what the storage changes: the state
+    recurrence's products (``_recurrence_products``, the kernels' shapes, inputs drawn from a
+    fixed seed, 0: a timing probe, whose values reach no result), ``STORAGE_PAIRS`` alternated
+    timings of ``STORAGE_STEPS`` steps per storage; the median of the paired ratios. Only that
+    small kernel is compiled twice, not the ER kernels (`bench pvrnn` times the whole iteration
+    both ways beside it)."""
+    key = repr(model.config)
     if key not in _STORAGE:
         import time
-        fws = [Weights.from_model(model, np.float64, compact=c, fast_exp=fast_exp) for c in (True, False)]
-        bufs = [Buffers.allocate(fw, T_max) for fw in fws]
+        fws = [Weights.from_model(model, np.float64, compact=c) for c in (True, False)]
         rng = np.random.default_rng(0)
-        c = model.config
-        a = rng.normal(0, 0.3, (T_max, 2 * sum(c.z_sizes)))
-        eps = rng.normal(size=(T_max, sum(c.z_sizes)))
-        x = rng.uniform(-1, 1, (T_max, c.out_dim))
-        state0 = [np.zeros(D) for D in c.d_sizes for _ in (0, 1)]
+        first = fws[0].layers
+        sizes = [n for lw in first for n in (lw.WT.shape[0], lw.WT.shape[1])] + \
+                [n for lw in first for n in (lw.Wp.shape[0], lw.Wp.shape[1])]
+        start = [rng.uniform(0.0, 1.0, n) for n in sizes]
+        v = [tuple(_aligned(x) for x in start) for _ in fws]  # each storage its own copies
 
-        def seconds(i):
-            win = make_window(a.copy(), eps, x, state0, False, (1.0, 1.0))
+        def seconds(c):
             t = time.perf_counter()
-            _optimise(fws[i], bufs[i], win, STORAGE_ITERATIONS, 0.1)
+            _recurrence_products(fws[c], v[c], STORAGE_STEPS)
             return time.perf_counter() - t
         seconds(0); seconds(1)  # compiled or loaded
-        ratios = [seconds(1) / seconds(0) for _ in range(STORAGE_PAIRS)]
-        _STORAGE[key] = not float(np.median(ratios)) < STORAGE_MARGIN
+        _STORAGE[key] = float(np.median([seconds(1) / seconds(0) for _ in range(STORAGE_PAIRS)]))
     return _STORAGE[key]
+
+
+def compact_is_faster(model) -> bool:
+    """Whether ``FastWindow`` stores a float32-valued model's weight matrices in float32 under
+    float64 arithmetic: unless float64 storage's ``storage_ratio`` is below ``STORAGE_MARGIN``."""
+    return not storage_ratio(model) < STORAGE_MARGIN
 
 
 class FastWindow:
@@ -829,7 +866,7 @@ class FastWindow:
 
     def _weights(self, model, dtype, fast_exp) -> Weights:
         compact = (dtype == np.float64 and _float32_valued(model)
-                   and compact_is_faster(model, self.T_max, fast_exp))
+                   and compact_is_faster(model))
         return Weights.from_model(model, dtype, compact=compact, fast_exp=fast_exp)
 
     def load_model(self, model) -> None:
