@@ -436,26 +436,32 @@ def pvrnn_profile(bench_dir: Path = BENCH_DIR) -> str:
     return head + t1 + "\n" + _table(("block", "float64", "float32"), rows)
 
 
+def _pvrnn_records(bench_dir: Path):
+    """Each ``bench pvrnn`` record, this tree's ``bench_dir/pvrnn.json`` first and then each
+    ``bench_dir/machines/NAME/pvrnn.json``: (its figures, the machine in words, a link to it);
+    a one-line UserError for a record without a roofline."""
+    for f in [bench_dir / "pvrnn.json"] + sorted((bench_dir / "machines").glob("*/pvrnn.json")):
+        data = _bench("pvrnn", f.parent)
+        if not data.get("roofline"):
+            raise UserError(f"{f}: no 'roofline' (made by an older pvrnn benchmark: run it again into this file)")
+        cpu = data["roofline"]["cpu"]
+        rel = f.relative_to(bench_dir.parent).as_posix()
+        yield data, f"{_cell(cpu['model'])} (`{cpu['numba_target']}`)", f"[`{rel}`]({rel})"
+
+
 def pvrnn_machines(bench_dir: Path = BENCH_DIR) -> str:
     """The ER iteration's efficiency on each machine with a ``bench pvrnn`` record: this tree's
     ``bench_dir/pvrnn.json`` and each ``bench_dir/machines/NAME/pvrnn.json`` (the same benchmark
     run on another machine), per precision the milliseconds, the achieved and the probed rate,
     and the 20 % target of the kernel work (``KERNEL_TARGETS``)."""
     target = KERNEL_TARGETS["fraction_of_peak"]
-    files = [bench_dir / "pvrnn.json"] + sorted((bench_dir / "machines").glob("*/pvrnn.json"))
     rows = []
-    for f in files:
-        data = _bench("pvrnn", f.parent)
-        roof = data.get("roofline")
-        if not roof:
-            raise UserError(f"{f}: no 'roofline' (made by an older pvrnn benchmark: run it again into this file)")
+    for data, machine, where in _pvrnn_records(bench_dir):
+        roof = data["roofline"]
         ms = _iteration_ms(data)
-        cpu = roof["cpu"]
-        rel = f.relative_to(bench_dir.parent).as_posix()
-        where = f"[`{rel}`]({rel})"
         for p in ms:
             frac = roof[p]["fraction_of_peak"]
-            rows.append((f"{_cell(cpu['model'])} (`{cpu['numba_target']}`), {where}", p, _num(ms[p]),
+            rows.append((f"{machine}, {where}", p, _num(ms[p]),
                          _num(roof[p]["gflops"]), *_roof_cells(roof[p]), "met" if frac >= target else "not met"))
     return _table(("machine, record", "precision", "ms / iteration", "GFLOP/s", *ROOF_COLUMNS,
                    f">= {100 * target:.0f} % of peak"), rows)
@@ -466,18 +472,13 @@ def pvrnn_storage(bench_dir: Path = BENCH_DIR) -> str:
     ``pvrnn_machines``): the float64 weight storage ``FastWindow`` chose there, the probe's time
     ratio of float64 over float32 storage, the same ratio for whole ER iterations, and whether
     the chosen storage is the faster one in them; then the records made before the choice."""
-    files = [bench_dir / "pvrnn.json"] + sorted((bench_dir / "machines").glob("*/pvrnn.json"))
     rows, older = [], []
-    for f in files:
-        data = _bench("pvrnn", f.parent)
-        rel = f.relative_to(bench_dir.parent).as_posix()
-        where = f"[`{rel}`]({rel})"
+    for data, machine, where in _pvrnn_records(bench_dir):
         st = data.get("storage")
         if st is None:
             older.append(where)
             continue
-        cpu = data["roofline"]["cpu"]
-        rows.append((f"{_cell(cpu['model'])} (`{cpu['numba_target']}`), {where}", st["chosen"],
+        rows.append((f"{machine}, {where}", st["chosen"],
                      f"{st['probe_float64_over_float32']:.2f}", f"{st['iteration_float64_over_float32']:.2f}",
                      "yes" if st["chosen_is_faster"] else "no"))
     head = ("machine, record", "float64 weights stored in", "float64 / float32 storage, probe",

@@ -126,23 +126,25 @@ def _batched_steps(obs, T: int, repeats: int, precision: str) -> dict:
 
 def _storage(m64, T: int, fast_iters, repeats: int) -> dict:
     """The float64 weight storage ``FastWindow`` chooses here, the probe's ratio, and whole ER
-    iterations with each storage, alternated, as the median of the paired time ratios."""
+    iterations with each storage, alternated (which goes first flips from pair to pair), as the
+    median of the paired time ratios."""
     from torobo_sim.pvrnn import fast
 
     windows = []
-    for compact in (True, False):
+    for compact in (True, False):  # float32 storage, then float64
         w = fast.FastWindow(m64, T)
         w.fw = fast.Weights.from_model(m64, np.float64, compact=compact)
         windows.append(fast_iters(w))
     for go in windows:
         go()
     ratios = []
-    for _ in range(repeats):
-        t = [time.perf_counter()]
-        for go in windows:
-            go()
-            t.append(time.perf_counter())
-        ratios.append((t[2] - t[1]) / (t[1] - t[0]))
+    for k in range(repeats):
+        s = [0.0, 0.0]
+        for i in ((0, 1) if k % 2 == 0 else (1, 0)):
+            t = time.perf_counter()
+            windows[i]()
+            s[i] = time.perf_counter() - t
+        ratios.append(s[1] / s[0])
     chosen = np.dtype(fast.FastWindow(m64, T).fw.storage).name
     iteration = float(np.median(ratios))
     return {"chosen": chosen, "probe_float64_over_float32": fast.storage_ratio(m64),
