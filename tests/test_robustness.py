@@ -45,6 +45,28 @@ def test_a_second_writer_is_refused_naming_the_first(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["x.mcap"]
 
 
+def test_a_writer_refused_before_the_holder_wrote_its_name_waits_for_it(tmp_path):
+    """The holder writes its pid just after it takes the lock: a writer refused in between
+    waits for that text instead of naming an unknown process."""
+    import fcntl
+    import threading
+
+    from torobo_sim import fileio
+
+    out = tmp_path / "x.mcap"
+    fd = os.open(lock_path(out), os.O_RDWR | os.O_CREAT)
+    fcntl.flock(fd, fcntl.LOCK_EX)  # held, nothing written yet
+    late = threading.Timer(0.1, lambda: os.pwrite(fd, b"pid 12345: a slow holder\n", 0))
+    late.start()
+    try:
+        with pytest.raises(UserError, match=r"x.mcap: being written by another process \(pid 12345: a slow holder\)"):
+            output_lock(out).acquire()
+        assert fileio.lock_holder(out) == "pid 12345: a slow holder"
+    finally:
+        late.join()
+        os.close(fd)
+
+
 def test_two_concurrent_runs_to_one_out(tmp_path):
     out = tmp_path / "same.mcap"
     procs = {seed: subprocess.Popen(CLI + ["run", "task1", "--model", str(MODEL), "--steps", "60", "--seed", str(seed),

@@ -33,6 +33,7 @@ import json
 import os
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 from torobo_sim.errors import OutputExists, UserError
@@ -158,6 +159,21 @@ def lock_path(path: str | os.PathLike) -> Path:
     return path.with_name(path.name + ".lock")
 
 
+HOLDER_WAIT_S = 0.5  # how long a refused writer waits for the holder's text: a holder writes it
+# right after taking the lock, so a reader that comes in between would otherwise find it empty
+
+
+def _holder_text(fd: int) -> str:
+    """The text the holder of the lock on ``fd`` wrote (``OutputLock.acquire``: its pid and command
+    line), waiting up to ``HOLDER_WAIT_S`` for it; "unknown process" if none comes."""
+    deadline = time.monotonic() + HOLDER_WAIT_S
+    while True:
+        text = os.pread(fd, 512, 0).decode(errors="replace").strip()
+        if text or time.monotonic() >= deadline:
+            return text or "unknown process"
+        time.sleep(0.01)
+
+
 def lock_holder(path: str | os.PathLike) -> str | None:
     """Who holds ``output_lock(path)`` now (the text its holder wrote), or None if nobody."""
     lp = lock_path(path)
@@ -174,7 +190,7 @@ def lock_holder(path: str | os.PathLike) -> str | None:
         try:
             fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
         except BlockingIOError:
-            return os.pread(fd, 512, 0).decode(errors="replace").strip() or "unknown process"
+            return _holder_text(fd)
         fcntl.flock(fd, fcntl.LOCK_UN)
         return None
     finally:
@@ -216,7 +232,7 @@ class OutputLock:
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
-                holder = os.pread(fd, 512, 0).decode(errors="replace").strip() or "unknown process"
+                holder = _holder_text(fd)
                 os.close(fd)
                 raise UserError(f"{self.path}: being written by another process ({holder})") from None
             except OSError:
