@@ -40,6 +40,7 @@ Layout:
 from __future__ import annotations
 
 import math
+import time
 from typing import NamedTuple
 
 import numba as nb
@@ -830,7 +831,6 @@ def storage_ratio(model) -> float:
     both ways beside it)."""
     key = repr(model.config)
     if key not in _STORAGE:
-        import time
         fws = [Weights.from_model(model, np.float64, compact=c) for c in (True, False)]
         rng = np.random.default_rng(0)
         first = fws[0].layers
