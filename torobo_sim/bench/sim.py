@@ -62,37 +62,54 @@ def _loop(which: str, n_net: int) -> float:
     return n_net * S * rm.PHYSICS_DT / wall
 
 
+def _bench_task(n_net: int):
+    """The full loops' task: ``n_net`` interaction steps of primitive B, the default task's human."""
+    from torobo_sim.env.task import default_task, make_task
+
+    return make_task("bench", ["interaction"] * n_net, ["B"] * n_net, default_task().human)
+
+
 def _env_loop(n_net: int) -> float:
     """The same full loop through the dm_control Environment (TimeStep wrapping included)."""
     from torobo_sim.env.sim import make_env
-    from torobo_sim.env.task import default_task, make_task
+
+    env = make_env(_bench_task(n_net))
+    env.reset()
+    return _x_real_time(env.step, n_net)
+
+
+def _x_real_time(step, n_net: int) -> float:
+    """``n_net`` network steps of ``step(action)``, the centre posture's action, as a multiple
+    of real time."""
+    from torobo_sim.robot import model as rm
     from torobo_sim.robot.joints import denormalise
 
-    env = make_env(make_task("bench", ["interaction"] * n_net, ["B"] * n_net, default_task().human))
-    env.reset()
-    return _x_real_time(env.step, denormalise(np.zeros(4)), n_net)
-
-
-def _x_real_time(step, action, n_net: int) -> float:
-    """``n_net`` network steps of ``step(action)`` as a multiple of real time."""
+    action = denormalise(np.zeros(4))
     t0 = time.perf_counter()
     for _ in range(n_net):
         step(action)
-    return n_net * 50 * 0.002 / (time.perf_counter() - t0)
+    return n_net * rm.NETWORK_DT / (time.perf_counter() - t0)
 
 
 def _simulation_loop(n_net: int, compiled: bool) -> float:
     """The full loop through ``Simulation.step`` (the runner's), compiled or as Python."""
     from torobo_sim.env.sim import Simulation
-    from torobo_sim.env.task import default_task, make_task
-    from torobo_sim.robot.joints import denormalise
 
-    sim = Simulation(make_task("bench", ["interaction"] * n_net, ["B"] * n_net, default_task().human))
+    sim = Simulation(_bench_task(n_net))
     sim.physics.allow_compiled = compiled
     if sim.physics.compiled() != compiled:
         raise RuntimeError("bench sim: the compiled physics loop is not available here (env/mujoco_c.py)")
     sim.reset()
-    return _x_real_time(sim.step, denormalise(np.zeros(4)), n_net)
+    return _x_real_time(sim.step, n_net)
+
+
+def _figures(xs: list) -> dict:
+    """One path's repeats (multiples of real time): their median, all of them, and the median as
+    physics steps per second."""
+    from torobo_sim.robot import model as rm
+
+    return {"x_real_time_median": float(np.median(xs)), "x_real_time_all": [float(x) for x in xs],
+            "physics_steps_per_s": float(np.median(xs) / rm.PHYSICS_DT)}
 
 
 def run(quick: bool = False) -> dict:
@@ -104,22 +121,15 @@ def run(quick: bool = False) -> dict:
     _loop("physics+controller+human", 5)  # warm-up: numba compile/cache load
     results = {}
     for which in ("physics", "physics+controller", "physics+controller+human"):
-        xs = [_loop(which, n_net) for _ in range(repeats)]
-        results[which] = {"x_real_time_median": float(np.median(xs)), "x_real_time_all": [float(x) for x in xs],
-                          "physics_steps_per_s": float(np.median(xs) / 0.002)}
-    xs = [_env_loop(n_net) for _ in range(repeats)]
-    results["dm_control env step (full loop)"] = {"x_real_time_median": float(np.median(xs)),
-                                                  "x_real_time_all": [float(x) for x in xs],
-                                                  "physics_steps_per_s": float(np.median(xs) / 0.002)}
+        results[which] = _figures([_loop(which, n_net) for _ in range(repeats)])
+    results["dm_control env step (full loop)"] = _figures([_env_loop(n_net) for _ in range(repeats)])
     _simulation_loop(5, True)  # warm-up: the compiled loop's compile/cache load
     sides = {True: [], False: []}
     for _ in range(repeats):
         for compiled in (True, False):
             sides[compiled].append(_simulation_loop(n_net, compiled))
     for compiled, label in ((True, "Simulation.step, compiled loop"), (False, "Simulation.step, Python loop")):
-        xs = sides[compiled]
-        results[label] = {"x_real_time_median": float(np.median(xs)), "x_real_time_all": [float(x) for x in xs],
-                          "physics_steps_per_s": float(np.median(xs) / 0.002)}
+        results[label] = _figures(sides[compiled])
     results["compiled_over_python"] = float(np.median(np.array(sides[True]) / np.array(sides[False])))
     base = results["physics"]["x_real_time_median"]
     print(f"500 Hz physics, {n_net * 50} physics steps per repeat, median of {repeats}, one core")
